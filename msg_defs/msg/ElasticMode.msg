@@ -1,0 +1,9 @@
+# One elastic (non-rigid-body) natural mode group of the gear-set model.
+# Repeated frequencies are reported once, with their multiplicity.
+
+uint32 index              # paper-style mode number of the first mode of the group (1-based)
+float64 frequency_hz      # undamped natural frequency [Hz]
+uint32 multiplicity       # 1, or 2 for a degenerate pair (sequentially phased modes)
+string type               # "in-phase" | "sequentially-phased" | "counter-phased" | "planet"
+string sides              # left/right symmetry: "unison" | "opposite" | "mixed"
+string dominant_motion    # "torsional" | "transverse" | "axial" | "tilting"
