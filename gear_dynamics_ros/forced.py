@@ -1,0 +1,319 @@
+"""Forced response to transmission-error excitation by modal summation (Eqs. 18-22).
+
+For a mesh frequency ω_m, the 4N transmission errors are Fourier series (Eqs. 18-19)
+
+    e_k(t) = Σ_l ê_l cos(l ω_m t + σ_l + l κ_k) = Re Σ_l E_lk exp(j l ω_m t),
+
+with the phase κ_k of mesh k built from γ_spi, γ_rpi, γ_rs and γ_stg. The transmission
+error enters the relative mesh displacement as p_k = g_k·q - s_k e_k (Eq. 4: s = +1,
+Eq. 9: s = -1), so it loads the structure with F(t) = Σ_k s_k k_k g_k e_k(t) (Eq. 20).
+Each harmonic is solved by modal summation (Eq. 21):
+
+    q_l = Σ_λ Q_λ (Q_λᵀ F_l) / (ω_λ² - l²ω_m² + j 2 l ζ_λ ω_λ ω_m),
+
+summed over harmonics and meshes (Eq. 22), and the dynamic mesh force is
+F_k(t) = k_k p_k(t). Everything is vectorised over the frequency grid: the cost is a few
+matrix products of size (frequencies x modes) x (modes x meshes) per harmonic.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assembly import Assembly, node_dofs
+from .modal import ModalResult
+from .parameters import Damping, Excitation, GearSet
+
+#: points per harmonic used to locate the waveform peak before Newton refinement
+PEAK_SAMPLES_PER_HARMONIC = 16
+
+
+def mesh_phases(gs: GearSet, assembly: Assembly, excitation: Excitation | None = None) -> np.ndarray:
+    """Phase κ_k of every mesh relative to the reference s-p1 mesh on the left side.
+
+    Eqs. (18b-d), (19a-d) with the kinematic phasing of this frame (docs/model.md,
+    "Mesh phasing"): the sun's tooth pattern reaches planet i later by α_i/(Ω_s - Ω_c), so
+    γ_spi = s_p Z_s α_i and γ_rpi = -s_p Z_r α_i, where s_p = +1 when the planets spin
+    counter-clockwise relative to the carrier (seen from +z). The paper's Eq. (18c)/(19c)
+    have the same two patterns with the rotation labels the other way round.
+    """
+    ex = excitation or gs.excitation
+    s_p = gs.planet_spin_sign
+    out = np.empty(len(assembly.meshes))
+    for j, mesh in enumerate(assembly.meshes):
+        alpha = gs.planet_angles[mesh.planet]
+        if mesh.kind == "sun-planet":
+            phase = s_p * gs.sun_teeth * alpha  # γ_spi, Eq. (18c)
+        else:
+            phase = -s_p * gs.ring_teeth * alpha + ex.ring_to_sun_phase  # γ_rpi + γ_rs, Eq. (19)
+        if mesh.side == 1:
+            phase += ex.stagger  # γ_stg, Eqs. (18d), (19d)
+        out[j] = phase
+    return out
+
+
+def excitation_amplitudes(gs: GearSet, assembly: Assembly, excitation: Excitation | None = None) -> np.ndarray:
+    """Complex TE amplitudes E[l, k] = ê_l exp(j(σ_l + l κ_k)), shape (L, 4N), metres."""
+    ex = excitation or gs.excitation
+    kappa = mesh_phases(gs, assembly, ex)
+    l = np.arange(1, ex.harmonics + 1)[:, None]
+    kinds = np.array([m.kind == "sun-planet" for m in assembly.meshes])
+    amp = np.where(
+        kinds, np.array([h.amplitude for h in ex.sun_planet])[:, None], np.array([h.amplitude for h in ex.ring_planet])[:, None]
+    )
+    sigma = np.where(
+        kinds, np.array([h.phase for h in ex.sun_planet])[:, None], np.array([h.phase for h in ex.ring_planet])[:, None]
+    )
+    to_normal = np.array([m.te_to_normal for m in assembly.meshes])
+    return to_normal * amp * np.exp(1j * (sigma + l * kappa[None, :]))
+
+
+def force_vectors(assembly: Assembly, te: np.ndarray) -> np.ndarray:
+    """F_l = Σ_k s_k k_k g_k E_lk in full coordinates, shape (L, n_dof) (Eqs. 17c-f, 20)."""
+    weights = np.array([m.te_sign * m.stiffness for m in assembly.meshes])
+    return (te * weights[None, :]) @ assembly.mesh_gradients
+
+
+@dataclass
+class ModalForcing:
+    """Frequency-independent part of the modal summation for one excitation."""
+
+    mesh_modal: np.ndarray  # (4N, modes): g_k·Q_λ, mesh deflection per modal coordinate
+    modal_force: np.ndarray  # (L, modes): Q_λᵀ F_l
+    te: np.ndarray  # (L, 4N): E_lk
+    te_sign: np.ndarray  # (4N,)
+    stiffness: np.ndarray  # (4N,)
+
+
+def modal_forcing(modal: ModalResult, excitation: Excitation | None = None) -> ModalForcing:
+    a = modal.assembly
+    te = excitation_amplitudes(a.gearset, a, excitation)
+    mesh_modal = a.mesh_gradients @ modal.modes
+    f = force_vectors(a, te)
+    return ModalForcing(
+        mesh_modal=mesh_modal,
+        modal_force=f @ modal.modes,
+        te=te,
+        te_sign=np.array([m.te_sign for m in a.meshes]),
+        stiffness=a.mesh_stiffnesses,
+    )
+
+
+def modal_receptance(omega_modes: np.ndarray, zeta: np.ndarray, omega: np.ndarray, harmonics: int) -> np.ndarray:
+    """1 / (ω_λ² - l²ω² + j 2 l ζ_λ ω_λ ω), shape (F, L, modes) (Eq. 21b)."""
+    lw = omega[:, None] * np.arange(1, harmonics + 1)[None, :]  # (F, L)
+    lw = lw[:, :, None]
+    return 1.0 / (omega_modes**2 - lw**2 + 2j * zeta * omega_modes * lw)
+
+
+def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
+    """max over one cycle of |Re Σ_l P_l exp(j l θ)|, for P of shape (F, L, k) -> (F, k).
+
+    Sampled on a grid of PEAK_SAMPLES_PER_HARMONIC points per period of the highest
+    harmonic, then refined by two Newton steps on the derivative, so the peak is exact to
+    rounding rather than to the grid. One harmonic: the peak is |P| itself.
+    """
+    n_f, n_h, n_k = harmonics.shape
+    if n_h == 1:
+        return np.abs(harmonics[:, 0, :])
+    p = np.ascontiguousarray(np.moveaxis(harmonics, 1, 2)).reshape(n_f * n_k, n_h)  # (F k, L)
+    re, im = p.real, p.imag
+    l = np.arange(1, n_h + 1)
+    n_s = PEAK_SAMPLES_PER_HARMONIC * n_h
+    theta = 2 * np.pi * np.arange(n_s) / n_s
+    cos, sin = np.cos(np.outer(l, theta)), np.sin(np.outer(l, theta))
+    values = np.abs(re @ cos - im @ sin)  # |Re(P e^{jlθ})| on the grid
+    best = np.argmax(values, axis=1)
+    sampled = values[np.arange(values.shape[0]), best]
+    t = theta[best][:, None]
+    for _ in range(2):
+        c, s = np.cos(l * t), np.sin(l * t)
+        d1 = -(l * (re * s + im * c)).sum(1)  # d/dθ Re(P e^{jlθ})
+        d2 = -(l**2 * (re * c - im * s)).sum(1)
+        step = np.divide(d1, d2, out=np.zeros_like(d1), where=d2 != 0)
+        t = t - np.clip(step, -np.pi / n_s, np.pi / n_s)[:, None]
+    refined = np.abs((re * np.cos(l * t) - im * np.sin(l * t)).sum(1))
+    return np.maximum(refined, sampled).reshape(n_f, n_k)
+
+
+@dataclass
+class ForcedResponse:
+    """Dynamic mesh forces over a mesh-frequency sweep (Figs. 6-9)."""
+
+    gearset: GearSet
+    mesh_frequency_hz: np.ndarray  # (F,)
+    mesh_names: list[str]
+    harmonics: np.ndarray  # (F, L, 4N) complex mesh-force amplitudes [N]
+    peak: np.ndarray  # (F, 4N) max |F_k(t)| over a mesh cycle [N]
+    support_names: list[str]
+    support_peak: np.ndarray  # (F, n_supports) max |k q(t)| over a cycle [N or N*m]
+    excitation: Excitation
+    damping: Damping
+    modes_used: int
+
+    def curve(self, name: str) -> np.ndarray:
+        return self.peak[:, self.mesh_names.index(name)]
+
+    def as_dict(self) -> dict:
+        return {
+            "gearset": self.gearset.name,
+            "gearset_sha256": self.gearset.sha256,
+            "stagger_rad": self.excitation.stagger,
+            "ring_to_sun_phase_rad": self.excitation.ring_to_sun_phase,
+            "harmonics": self.excitation.harmonics,
+            "damping": damping_dict(self.damping),
+            "modes_used": self.modes_used,
+            "amplitude_definition": "peak of |F(t)| over one mesh cycle, dynamic part [N]",
+            "mesh_frequency_hz": self.mesh_frequency_hz.tolist(),
+            "meshes": {n: self.peak[:, i].tolist() for i, n in enumerate(self.mesh_names)},
+            "supports": {n: self.support_peak[:, i].tolist() for i, n in enumerate(self.support_names)},
+        }
+
+    def save(self, path) -> None:
+        """JSON (``.json``) or CSV (any other suffix): one column per mesh, newtons."""
+        path = str(path)
+        if path.endswith(".json"):
+            with open(path, "w", encoding="utf-8") as f:
+                json.dump(self.as_dict(), f)
+            return
+        header = ["mesh_frequency_hz"] + [f"{n} [N]" for n in self.mesh_names] + [f"{n}" for n in self.support_names]
+        table = np.column_stack([self.mesh_frequency_hz, self.peak, self.support_peak])
+        np.savetxt(path, table, delimiter=",", header=",".join(header), comments="", fmt="%.6g")
+
+    def plot(self, axes=None, label: str | None = None):
+        from .plotting import plot_forced_response
+
+        return plot_forced_response(self, axes=axes, label=label)
+
+    def waveform(self, index: int, mesh: str, samples: int = 256) -> tuple[np.ndarray, np.ndarray]:
+        """(mesh-cycle angle, dynamic mesh force) over one mesh cycle at frequency ``index``."""
+        p = self.harmonics[index, :, self.mesh_names.index(mesh)]
+        theta = 2 * np.pi * np.arange(samples) / samples
+        l = np.arange(1, len(p) + 1)
+        return theta, (p[:, None] * np.exp(1j * np.outer(l, theta))).sum(0).real
+
+
+def damping_dict(d: Damping) -> dict:
+    if d.model == "modal":
+        return {"model": "modal", "modal_ratio": d.modal_ratio}
+    return {
+        "model": "proportional",
+        "stiffness_coefficient_s": d.stiffness_coefficient,
+        "mass_coefficient_per_s": d.mass_coefficient,
+    }
+
+
+def _support_dofs(assembly: Assembly) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Finite, non-zero support springs: names, DOF indices, stiffnesses."""
+    from .parameters import NODE_DOFS
+
+    names, dofs, ks = [], [], []
+    for member, name in enumerate(("sun", "ring", "carrier")):
+        values = assembly.gearset.supports[name]
+        idx = node_dofs(member, 1)
+        for d, (dof_name, k) in enumerate(zip(NODE_DOFS, values, strict=True)):
+            if np.isfinite(k) and k > 0:
+                unit = "N" if d < 3 else "N*m"
+                names.append(f"{name}-support-{dof_name} [{unit}]")
+                dofs.append(idx[d])
+                ks.append(k)
+    return names, np.array(dofs, dtype=int), np.array(ks)
+
+
+def forced_response(
+    modal: ModalResult,
+    mesh_frequency_hz: np.ndarray,
+    excitation: Excitation | None = None,
+    damping: Damping | None = None,
+    max_mode_frequency_hz: float | None = None,
+) -> ForcedResponse:
+    """Steady-state response over a grid of mesh frequencies (Eqs. 20-22)."""
+    ex = excitation or modal.assembly.gearset.excitation
+    return forced_responses(modal, mesh_frequency_hz, [ex], damping, max_mode_frequency_hz)[0]
+
+
+def forced_responses(
+    modal: ModalResult,
+    mesh_frequency_hz: np.ndarray,
+    excitations: list[Excitation],
+    damping: Damping | None = None,
+    max_mode_frequency_hz: float | None = None,
+    chunk: int = 2048,
+) -> list[ForcedResponse]:
+    """Several excitations (e.g. stagger cases) over one grid, sharing the receptances."""
+    a = modal.assembly
+    gs = a.gearset
+    damp = damping or gs.damping
+    freqs = np.asarray(mesh_frequency_hz, dtype=float)
+    sel = np.arange(modal.omega.size)
+    if max_mode_frequency_hz is not None:
+        sel = np.flatnonzero(modal.frequencies_hz <= max_mode_frequency_hz)
+    w = modal.omega[sel]
+    zeta = damp.ratios(w)
+    n_h = excitations[0].harmonics
+    if any(e.harmonics != n_h for e in excitations):
+        raise ValueError("all excitations of one sweep must have the same number of harmonics")
+    support_names, support_dofs, support_k = _support_dofs(a)
+    n_mesh = len(a.meshes)
+    # outputs per modal coordinate: mesh deflections g_k·Q_λ, then support-spring forces
+    outputs = np.vstack([a.mesh_gradients @ modal.modes[:, sel], support_k[:, None] * modal.modes[support_dofs][:, sel]])
+    cases = []
+    for ex in excitations:
+        forcing = modal_forcing(modal, ex)
+        # B[l] = diag(Q_λᵀ F_l) outputsᵀ: the frequency-independent factor of Eq. (21a)
+        cases.append((ex, forcing, forcing.modal_force[:, sel, None] * outputs.T[None, :, :]))
+    results = [
+        (
+            np.empty((freqs.size, n_h, n_mesh), dtype=complex),
+            np.empty((freqs.size, n_mesh)),
+            np.empty((freqs.size, support_dofs.size)),
+        )
+        for _ in excitations
+    ]
+    for start in range(0, freqs.size, chunk):
+        part = slice(start, start + chunk)
+        h = modal_receptance(w, zeta, 2 * np.pi * freqs[part], n_h)  # (F, L, modes)
+        for (_, forcing, b), (harm, peak, support_peak) in zip(cases, results, strict=True):
+            out = np.stack([h[:, l] @ b[l] for l in range(n_h)], axis=1)  # (F, L, outputs)
+            harm[part] = forcing.stiffness * (out[..., :n_mesh] - forcing.te_sign * forcing.te[None])
+            peak[part] = waveform_peak(harm[part])
+            if support_dofs.size:
+                support_peak[part] = waveform_peak(out[..., n_mesh:])
+    return [
+        ForcedResponse(
+            gearset=gs,
+            mesh_frequency_hz=freqs,
+            mesh_names=[m.name for m in a.meshes],
+            harmonics=harm,
+            peak=peak,
+            support_names=support_names,
+            support_peak=support_peak,
+            excitation=ex,
+            damping=damp,
+            modes_used=int(sel.size),
+        )
+        for (ex, _, _), (harm, peak, support_peak) in zip(cases, results, strict=True)
+    ]
+
+
+def resonant_participation(
+    modal: ModalResult, excitation: Excitation | None = None, damping: Damping | None = None
+) -> np.ndarray:
+    """How strongly harmonic l drives each elastic mode, shape (L, modes), newtons.
+
+    The largest dynamic mesh force that mode λ alone produces at its own resonance
+    (l ω_m = ω_λ): max_k k_k |g_k·Q_λ| |Q_λᵀ F_l| / (2 ζ_λ ω_λ²). Symmetry makes it zero
+    (to rounding) for a mode the phasing cannot reach (docs/model.md, "Excited modes").
+    """
+    gs = modal.assembly.gearset
+    damp = damping or gs.damping
+    forcing = modal_forcing(modal, excitation)
+    w = modal.omega
+    zeta = damp.ratios(w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.where(w > 0, 1.0 / (2.0 * zeta * w**2), 0.0)
+    mesh = np.abs(forcing.stiffness[:, None] * forcing.mesh_modal).max(axis=0)  # (modes,)
+    return np.abs(forcing.modal_force) * (mesh * gain)[None, :]

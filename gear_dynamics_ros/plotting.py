@@ -1,0 +1,135 @@
+"""Plots of the results (matplotlib, Agg). Computing lives elsewhere; these only draw."""
+
+from __future__ import annotations
+
+import numpy as np
+
+TYPE_COLOURS = {
+    "in-phase": "tab:blue",
+    "sequentially-phased": "tab:orange",
+    "counter-phased": "tab:green",
+    "planet": "tab:red",
+}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_modes(modal, ax=None, max_frequency_hz: float | None = None):
+    """Natural frequencies as stems, coloured by mode type, height = multiplicity."""
+    plt = _pyplot()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(9, 3.5))
+    for g in modal.groups:
+        if max_frequency_hz and g.frequency_hz > max_frequency_hz:
+            continue
+        ax.vlines(g.frequency_hz, 0, g.multiplicity, colors=TYPE_COLOURS.get(g.type, "k"), lw=2)
+    for t, c in TYPE_COLOURS.items():
+        ax.plot([], [], color=c, lw=2, label=t)
+    ax.set_xlabel("natural frequency [Hz]")
+    ax.set_ylabel("multiplicity")
+    ax.set_ylim(0, 2.5)
+    ax.legend(fontsize=8, ncol=4, loc="upper right")
+    ax.set_title(f"{modal.assembly.gearset.name}: elastic modes")
+    return ax
+
+
+def _stagger_label(stagger: float) -> str:
+    for value, text in ((0.0, "0"), (np.pi / 2, "π/2"), (np.pi, "π"), (3 * np.pi / 2, "3π/2")):
+        if abs(np.mod(stagger, 2 * np.pi) - value) < 1e-9:
+            return f"γ_stg = {text}"
+    return f"γ_stg = {stagger:.3g} rad"
+
+
+def plot_forced_response(response, axes=None, label: str | None = None, resonances=None):
+    """Paper Figs. 6-7 layout: s-p and r-p meshes, left and right sides, planet 1.
+
+    All planets of a side carry equal maxima for equally spaced planets; the other planets
+    are drawn as thin lines so that any difference (unequal spacing) shows.
+    """
+    plt = _pyplot()
+    if axes is None:
+        _, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    f = response.mesh_frequency_hz
+    label = label or _stagger_label(response.excitation.stagger)
+    for row, kind in enumerate(("sun-planet", "ring-planet")):
+        for col, side in enumerate(("left", "right")):
+            ax = axes[row][col]
+            names = [n for n in response.mesh_names if n.startswith(kind) and n.endswith(side)]
+            line = ax.plot(f, response.curve(names[0]), lw=1.4, label=label)[0]
+            for other in names[1:]:
+                ax.plot(f, response.curve(other), lw=0.5, color=line.get_color(), alpha=0.6)
+            short = "s-p" if kind == "sun-planet" else "r-p"
+            ax.set_title(f"({short}) meshes, {side} side")
+            ax.set_ylabel("max dynamic mesh force [N]")
+            ax.grid(alpha=0.3)
+            if row == 1:
+                ax.set_xlabel("mesh frequency ω_m [Hz]")
+    if resonances:
+        _label_resonances(axes, response, resonances)
+    axes[0][0].legend(fontsize=8)
+    return axes
+
+
+def _label_resonances(axes, response, resonances):
+    f = response.mesh_frequency_hz
+    for r in resonances:
+        fm = r.critical_mesh_frequency_hz
+        if not f[0] <= fm <= f[-1]:
+            continue
+        i = int(np.argmin(np.abs(f - fm)))
+        for row in axes:
+            for ax in row:
+                ax.axvline(fm, color="0.8", lw=0.5, zorder=0)
+        axes[0][0].annotate(
+            f"{r.frequency_hz:.0f} (l={r.harmonic})", (fm, response.peak[i].max()), fontsize=6, rotation=90, va="bottom"
+        )
+
+
+def plot_campbell(campbell, ax=None, path_rpm=None, path_hz=None):
+    """Campbell (interference) diagram: modes, harmonic lines, crossings, operating path."""
+    plt = _pyplot()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(9, 6))
+    rpm = campbell.speed_rpm
+    top = 0.0
+    for l in range(1, campbell.harmonics + 1):
+        y = l * campbell.mesh_frequency_hz
+        ax.plot(rpm, y, color="0.3", lw=1)
+        ax.annotate(f"{l}×", (rpm[-1], y[-1]), fontsize=8)
+        top = max(top, float(y[-1]))
+    shown = set()
+    for r in campbell.resonances:
+        colour = TYPE_COLOURS.get(r.type, "k")
+        if r.group not in shown:
+            ax.axhline(r.frequency_hz, color=colour, lw=0.6, alpha=0.7)
+            shown.add(r.group)
+        speed = campbell.crossing_speed_rpm(r)
+        if rpm[0] <= speed <= rpm[-1]:
+            ax.plot(speed, r.frequency_hz, "o", color=colour, ms=5)
+    if path_rpm is not None and path_hz is not None:
+        ax.plot(path_rpm, path_hz, color="tab:purple", lw=2, label="operating path (1× mesh)")
+        ax.legend(fontsize=8)
+    for t, c in TYPE_COLOURS.items():
+        ax.plot([], [], color=c, label=t)
+    ax.set_ylim(0, top)
+    ax.set_xlim(rpm[0], rpm[-1])
+    ax.set_xlabel(f"{campbell.member} speed [rpm]")
+    ax.set_ylabel("frequency [Hz]")
+    ax.set_title("Campbell diagram: excited modes and mesh harmonics")
+    ax.legend(fontsize=7, loc="upper left")
+    return ax
+
+
+def save_figure(ax_or_axes, path) -> None:
+    axes = np.atleast_1d(ax_or_axes).ravel()
+    fig = axes[0].figure
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _pyplot().close(fig)
