@@ -102,26 +102,17 @@ def run_child() -> int:
     rclpy.init()
     node = rclpy.create_node("gear_dynamics_smoke_child")
     try:
-        pub_status = node.create_publisher(
-            ResonanceStatus, "smoke/remote/resonance", qos()
-        )
-        pub_diag = node.create_publisher(
-            DiagnosticArray, "smoke/remote/diagnostics", qos()
-        )
+        pub_status = node.create_publisher(ResonanceStatus, "smoke/remote/resonance", qos())
+        pub_diag = node.create_publisher(DiagnosticArray, "smoke/remote/diagnostics", qos())
         status, diag = sample_messages(node.get_clock().now().to_msg())
         deadline = time.monotonic() + TIMEOUT_S
         matched_at = None
         while time.monotonic() < deadline:
             pub_status.publish(status)
             pub_diag.publish(diag)
-            if (
-                pub_status.get_subscription_count()
-                and pub_diag.get_subscription_count()
-            ):
+            if pub_status.get_subscription_count() and pub_diag.get_subscription_count():
                 matched_at = matched_at or time.monotonic()
-                if (
-                    time.monotonic() - matched_at > 1.0
-                ):  # keep publishing 1 s after match
+                if time.monotonic() - matched_at > 1.0:  # keep publishing 1 s after match
                     return 0
             time.sleep(0.05)
         return 1
@@ -134,9 +125,7 @@ def receive(node, executor, topics, until):
     """Spin until a message arrived on every (type, topic) or until the deadline."""
     received = {}
     for msg_type, topic in topics:
-        node.create_subscription(
-            msg_type, topic, lambda m, t=topic: received.setdefault(t, m), qos()
-        )
+        node.create_subscription(msg_type, topic, lambda m, t=topic: received.setdefault(t, m), qos())
     while len(received) < len(topics) and time.monotonic() < until:
         executor.spin_once(timeout_sec=0.1)
     return received
@@ -190,9 +179,7 @@ def main() -> int:
         )
         if len(remote) < 2:
             failures.append(f"cross-process: received only {sorted(remote)}")
-        elif not messages_ok(
-            remote["smoke/remote/resonance"], remote["smoke/remote/diagnostics"]
-        ):
+        elif not messages_ok(remote["smoke/remote/resonance"], remote["smoke/remote/diagnostics"]):
             failures.append("cross-process: received messages differ")
         # Keep spinning while the child finishes, so it sees this subscriber.
         end = time.monotonic() + TIMEOUT_S
