@@ -27,8 +27,10 @@ from .assembly import Assembly, node_dofs
 from .modal import ModalResult
 from .parameters import Damping, Excitation, GearSet
 
-#: points per harmonic used to locate the waveform peak before Newton refinement
-PEAK_SAMPLES_PER_HARMONIC = 16
+#: points per period of the highest harmonic used to find the waveform's lobes, and the
+#: Newton steps that then refine each lobe (checked exact to ~1e-15 on random waveforms, test_forced)
+PEAK_SAMPLES_PER_HARMONIC = 8
+PEAK_NEWTON_STEPS = 4
 
 
 def mesh_phases(gs: GearSet, assembly: Assembly, excitation: Excitation | None = None) -> np.ndarray:
@@ -112,9 +114,11 @@ def modal_receptance(omega_modes: np.ndarray, zeta: np.ndarray, omega: np.ndarra
 def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
     """max over one cycle of |Re Σ_l P_l exp(j l θ)|, for P of shape (F, L, k) -> (F, k).
 
-    Sampled on a grid of PEAK_SAMPLES_PER_HARMONIC points per period of the highest
-    harmonic, then refined by two Newton steps on the derivative, so the peak is exact to
-    rounding rather than to the grid. One harmonic: the peak is |P| itself.
+    The waveform is sampled at PEAK_SAMPLES_PER_HARMONIC points per period of the highest
+    harmonic; every sampled local maximum of |F| (at most 2L of them) is refined by Newton
+    steps on dF/dθ and the largest kept. Refining every basin, not just the best sample,
+    is what makes the result exact to rounding (a waveform's two largest lobes can be
+    nearly equal). One harmonic: the peak is |P| itself.
     """
     n_f, n_h, n_k = harmonics.shape
     if n_h == 1:
@@ -124,19 +128,22 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
     l = np.arange(1, n_h + 1)
     n_s = PEAK_SAMPLES_PER_HARMONIC * n_h
     theta = 2 * np.pi * np.arange(n_s) / n_s
-    cos, sin = np.cos(np.outer(l, theta)), np.sin(np.outer(l, theta))
-    values = np.abs(re @ cos - im @ sin)  # |Re(P e^{jlθ})| on the grid
-    best = np.argmax(values, axis=1)
-    sampled = values[np.arange(values.shape[0]), best]
-    t = theta[best][:, None]
-    for _ in range(2):
-        c, s = np.cos(l * t), np.sin(l * t)
-        d1 = -(l * (re * s + im * c)).sum(1)  # d/dθ Re(P e^{jlθ})
-        d2 = -(l**2 * (re * c - im * s)).sum(1)
+    sampled = np.abs(re @ np.cos(np.outer(l, theta)) - im @ np.sin(np.outer(l, theta)))
+    local = (sampled >= np.roll(sampled, 1, axis=1)) & (sampled >= np.roll(sampled, -1, axis=1))
+    n_c = min(2 * n_h, n_s)
+    candidates = np.argpartition(np.where(local, sampled, -1.0), n_s - n_c, axis=1)[:, n_s - n_c :]
+    t = theta[candidates]  # (F k, candidates)
+    re3, im3 = re[:, None, :], im[:, None, :]
+    for _ in range(PEAK_NEWTON_STEPS):
+        lt = l * t[..., None]
+        c, s = np.cos(lt), np.sin(lt)
+        d1 = -(l * (re3 * s + im3 * c)).sum(-1)  # d/dθ Re(P e^{jlθ})
+        d2 = -(l**2 * (re3 * c - im3 * s)).sum(-1)
         step = np.divide(d1, d2, out=np.zeros_like(d1), where=d2 != 0)
-        t = t - np.clip(step, -np.pi / n_s, np.pi / n_s)[:, None]
-    refined = np.abs((re * np.cos(l * t) - im * np.sin(l * t)).sum(1))
-    return np.maximum(refined, sampled).reshape(n_f, n_k)
+        t = t - np.clip(step, -np.pi / n_s, np.pi / n_s)
+    lt = l * t[..., None]
+    refined = np.abs((re3 * np.cos(lt) - im3 * np.sin(lt)).sum(-1)).max(axis=1)
+    return np.maximum(refined, sampled.max(axis=1)).reshape(n_f, n_k)
 
 
 @dataclass

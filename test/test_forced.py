@@ -58,13 +58,19 @@ def test_time_integration_reaches_the_modal_summation_waveform(example):
         assert np.abs(forces[:, k] - expected).max() < 5e-3 * np.abs(expected).max()
 
 
-def test_waveform_peak_is_the_true_maximum():
+@pytest.mark.parametrize("harmonics", [2, 3])
+def test_waveform_peak_is_the_true_maximum(harmonics):
+    """Random waveforms, many with two nearly equal lobes: exact to rounding against a
+    brute-force grid of 40001 points (whose own error is ~(π/40000)² relative)."""
     rng = np.random.default_rng(3)
-    p = rng.normal(size=(50, 3, 4)) + 1j * rng.normal(size=(50, 3, 4))
-    theta = np.linspace(0, 2 * np.pi, 200001)
-    l = np.arange(1, 4)
+    p = rng.normal(size=(800, harmonics, 4)) + 1j * rng.normal(size=(800, harmonics, 4))
+    p[:, 1:] *= rng.uniform(0, 1.5, size=(800, harmonics - 1, 4))
+    theta = np.linspace(0, 2 * np.pi, 40001)
+    l = np.arange(1, harmonics + 1)
     brute = np.abs(np.einsum("flk,ls->fks", p, np.exp(1j * np.outer(l, theta))).real).max(axis=-1)
-    assert np.allclose(waveform_peak(p), brute, rtol=1e-8)
+    peak = waveform_peak(p)
+    assert np.all(peak >= brute * (1 - 1e-12))  # never below a sampled value
+    assert np.allclose(peak, brute, rtol=1e-8)
     # a single harmonic: the peak is the modulus
     assert np.allclose(waveform_peak(p[:, :1]), np.abs(p[:, 0]))
 
