@@ -60,8 +60,8 @@ def test_time_integration_reaches_the_modal_summation_waveform(example):
 
 @pytest.mark.parametrize("harmonics", [2, 3])
 def test_waveform_peak_is_the_true_maximum(harmonics):
-    """Random waveforms, many with two nearly equal lobes: exact to rounding against a
-    brute-force grid of 40001 points (whose own error is ~(π/40000)² relative)."""
+    """Random waveforms, many with two nearly equal lobes, against a brute-force grid of
+    40001 points, whose own error is at most 1 - cos(π L / 40000) relative (below)."""
     rng = np.random.default_rng(3)
     p = rng.normal(size=(800, harmonics, 4)) + 1j * rng.normal(size=(800, harmonics, 4))
     p[:, 1:] *= rng.uniform(0, 1.5, size=(800, harmonics - 1, 4))
@@ -70,7 +70,7 @@ def test_waveform_peak_is_the_true_maximum(harmonics):
     brute = np.abs(np.einsum("flk,ls->fks", p, np.exp(1j * np.outer(l, theta))).real).max(axis=-1)
     peak = waveform_peak(p)
     assert np.all(peak >= brute * (1 - 1e-12))  # never below a sampled value
-    assert np.allclose(peak, brute, rtol=1e-8)
+    assert np.allclose(peak, brute, rtol=1 - np.cos(np.pi * harmonics / 40000) + 1e-12, atol=0)
     # a single harmonic: the peak is the modulus
     assert np.allclose(waveform_peak(p[:, :1]), np.abs(p[:, 0]))
 
