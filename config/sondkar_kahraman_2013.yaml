@@ -26,15 +26,15 @@ sun:
   teeth: 47                      # [paper]
   base_radius: 41.8 mm           # [paper]
   mass: 2.4 kg                   # [paper] whole gear: both halves and connecting structure
-  face_width: 20 mm              # [chosen] per side
-  gap: 30 mm                     # [chosen] between the two helices
+  face_width: 30 mm              # [chosen] per side
+  gap: 20 mm                     # [chosen] between the two helices
   connecting_structure:          # [paper] Fig. 5: D_g and D_b
     outer_diameter: 75 mm
     inner_diameter: 30 mm
   support:                       # on the middle node (Eq. 17g, h)
     y: 100 N/um                  # [paper]
     x: 100 N/um                  # [paper]
-    z: 500 N/um                  # [chosen]
+    z: 3000 N/um                 # [chosen] axially located sun
     theta_y: 5e6 N*m/rad         # [paper]
     theta_x: 5e6 N*m/rad         # [paper]
     theta_z: 0 N*m/rad           # [paper] free to rotate
@@ -43,8 +43,8 @@ planet:
   teeth: 39                      # [paper]
   base_radius: 34.7 mm           # [paper]
   mass: 0.73 kg                  # [paper]
-  face_width: 20 mm              # [chosen]
-  gap: 30 mm                     # [chosen]
+  face_width: 30 mm              # [chosen]
+  gap: 20 mm                     # [chosen]
   connecting_structure:          # [paper] D_g and D_b
     outer_diameter: 64 mm
     inner_diameter: 42 mm
@@ -53,15 +53,15 @@ ring:
   teeth: 125                     # [paper]
   base_radius: 111.2 mm          # [paper]
   mass: 6.8 kg                   # [paper]
-  face_width: 20 mm              # [chosen]
-  gap: 30 mm                     # [chosen]
+  face_width: 30 mm              # [chosen]
+  gap: 20 mm                     # [chosen]
   connecting_structure:          # [paper] inner D_g, outer D_o
     outer_diameter: 263.8 mm
     inner_diameter: 250 mm
   support:
     y: 1000 N/um                 # [paper]
     x: 1000 N/um                 # [paper]
-    z: 130 N/um                  # [chosen]
+    z: 53.6 N/um                 # [chosen] fits Table 3's 987 Hz
     theta_y: 10e6 N*m/rad        # [paper]
     theta_x: 10e6 N*m/rad        # [paper]
     theta_z: 0 N*m/rad           # [paper]
@@ -79,7 +79,7 @@ carrier:
 
 planet_bearing:                  # per side (Eq. 11)
   radial: 100 N/um               # [paper]
-  axial: 100 N/um                # [chosen]
+  axial: 23 N/um                 # [chosen] fits Table 3's 3166 Hz
   tilt: 5e6 N*m/rad              # [paper]
 
 meshes:
@@ -104,4 +104,4 @@ damping:                         # [paper] C = εK + ηM
   mass_coefficient: 50 1/s
 
 model:
-  beam_theory: euler-bernoulli   # [paper] "Euler beam elements"
+  beam_theory: timoshenko        # [chosen] stubby shafts (length/diameter ~0.7); the paper: Euler
