@@ -60,3 +60,15 @@ def test_no_unlisted_mode_below_2_6_khz(example):
     groups up to 2.6 kHz (the planet-on-bearing cluster included)."""
     low = [g for g in example.run_modal().groups if g.frequency_hz < 2600]
     assert len(low) == 8
+
+
+def test_labelled_peak_of_figs_6_7_appears_for_half_stagger_only(example, matches):
+    """Figs. 6-7 label a resonance at 2994 Hz (the counter-phased pair, sides opposite): at
+    γ_stg = π it is the largest peak of the sweep; at γ_stg = 0 it is not excited at all."""
+    counter = next(m.group for m in matches if m.paper.row == 9)
+    grid = np.linspace(500.0, 10000.0, 4000)
+    half, zero = example.run_forced_responses(grid, [np.pi, 0.0])
+    top = grid[np.argmax(half.peak.max(axis=1))]
+    assert abs(top / counter.frequency_hz - 1) < 0.01
+    near = np.abs(grid / counter.frequency_hz - 1) < 0.01
+    assert zero.peak[near].max() < 0.1 * half.peak[near].max()
