@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("gear_dynamics_msgs.msg")
 pytest.importorskip("diagnostic_msgs.msg")

@@ -1,0 +1,62 @@
+# Parameters of gear_dynamics_node (node name: gear_dynamics), with their defaults.
+#
+#   install/gear_dynamics_ros/lib/gear_dynamics_ros/gear_dynamics_node \
+#       --ros-args --params-file config/node_params.yaml
+#
+# Types are strict: write doubles with a decimal point (100.0, not 100), or the node
+# refuses to start (exit status 2) saying which parameter has the wrong type.
+# Parameters marked [restart] are read-only: they take effect at start only. All others
+# can be set at run time (rcl_interfaces/srv/SetParameters on /gear_dynamics/set_parameters);
+# a change to a model parameter rebuilds the model, and a change that cannot be used is
+# refused with the reason while the model in service is kept.
+gear_dynamics:
+  ros__parameters:
+    # ---- gear set -------------------------------------------------------------------
+    gearset_file: ""                 # gear-set YAML; "" = built-in paper example
+                                     # (config/sondkar_kahraman_2013.yaml)
+
+    # ---- speed inputs [restart] -------------------------------------------------------
+    sun_speed_topic: "sun_speed"     # std_msgs/Float64, "" disables
+    ring_speed_topic: ""             # std_msgs/Float64, "" disables
+    carrier_speed_topic: ""          # std_msgs/Float64, "" disables
+    joint_state_topic: ""            # sensor_msgs/JointState (velocity field), "" disables
+    sun_joint: "sun_joint"           # joint names in the JointState ("" = not in it)
+    ring_joint: "ring_joint"
+    carrier_joint: "carrier_joint"
+    speed_qos_reliability: "reliable"  # "reliable" | "best_effort" (best_effort also hears
+                                       # sensor-data publishers)
+
+    # ---- speed checks (run time) ----------------------------------------------------------
+    speed_units: "rpm"               # units of the Float64 topics: "rpm" | "rad/s" | "Hz"
+    joint_state_units: "rad/s"       # units of JointState velocities (ROS convention: rad/s)
+    speed_consistency_tolerance: 0.02  # [-] relative; Willis' relation when two non-held
+                                       # members are measured
+    stale_timeout_s: 1.0             # [s] no valid speed this long: diagnostics STALE; also
+                                     # the age limit for combining two members' speeds
+    reversible_members: ["sun", "ring", "carrier"]  # may run negative; a negative speed of
+                                                    # any other member is rejected
+    max_speed_rpm: 100000.0          # [rpm] absurd-speed limit: faster samples are rejected
+
+    # ---- model (run time; a change rebuilds) -------------------------------------------------
+    grid_min_hz: 100.0               # [Hz] published force spectra: lowest mesh frequency
+    grid_max_hz: 10000.0             # [Hz] highest mesh frequency
+    grid_points: 2000                # linear grid points (2 to 20000)
+    harmonics: 0                     # transmission-error harmonics: 0 = all in the file, else 1..L
+    # stagger_rad: 0.0               # [rad] gamma_stg; default: the gear-set file's
+                                     # transmission_error.stagger (uncomment to override)
+    damping_model: "file"            # "file" | "modal" (constant zeta) | "proportional" (C = eps K + eta M)
+    # modal_damping_ratio: 0.02      # [-] zeta, for "modal" (default: the file's, else 0.02)
+    # stiffness_damping_s: 1.35e-6   # [s] eps, for "proportional" (default: the file's, else 0)
+    # mass_damping_per_s: 50.0       # [1/s] eta, for "proportional" (default: the file's, else 0)
+    warn_margin_percent: 10.0        # [%] |margin| within this: WARN
+    error_margin_percent: 3.0        # [%] |margin| within this: ERROR (0 < error <= warn <= 100)
+    max_mode_frequency_hz: 20000.0   # [Hz] modes above this are not monitored
+
+    # ---- outputs [restart] --------------------------------------------------------------
+    output_dir: ""                   # "" = $ROS_HOME (or ~/.ros)/gear_dynamics/<YYYYmmdd-HHMMSS>;
+                                     # summary.json is written there at shutdown
+    mcap_enabled: true               # MCAP recording into output_dir (recorder layer
+                                     # gear_dynamics_ros.mcap_log, when installed)
+    rerun_mode: "save"               # rerun stream (gear_dynamics_ros.rerun_stream, when installed):
+                                     # "save" (.rrd in output_dir) | "spawn" | "connect" | "off"
+    rerun_url: ""                    # viewer URL for "connect" ("" = rerun's default)

@@ -1,0 +1,497 @@
+"""The node's configuration, model building and speed-sample checks, without ROS.
+
+Shared by the ROS node (node.py) and the bag replay (replay.py), so that a replay of a run
+re-creates the live node's model from the parameters recorded in the bag and judges every
+speed sample the same way: the replayed resonance statuses equal the live ones.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from .gearset import load_gearset
+from .kinematics import MEMBERS, mesh_frequency_hz, willis_residual
+from .model import GearSetModel
+from .resonance import BandOccupancy, MarginBands, ResonanceMonitor
+
+#: a speed below this mesh frequency is "zero" (and a held member "at rest")
+ZERO_MESH_FREQUENCY_HZ = 1.0
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+
+REJECT_REASONS = (
+    "nan",
+    "infinite",
+    "too_fast",
+    "held_member_moving",
+    "negative",
+    "zero",
+    "inconsistent",
+    "stamp_backwards",
+    "missing_joint",
+    "missing_velocity",
+)
+IGNORED_HELD_AT_REST = "ignored_held_at_rest"
+
+UNITS = {"rpm": "rpm", "rad/s": "rad/s", "hz": "Hz"}
+DAMPING_MODELS = ("file", "modal", "proportional")
+RERUN_MODES = ("save", "spawn", "connect", "off")
+RELIABILITIES = ("reliable", "best_effort")
+
+
+# ======================================================================================
+# Parameters
+# ======================================================================================
+
+
+#: placeholder file-dependent defaults, for listing the parameters without reading a file
+_ZERO_D = {"modal_damping_ratio": 0.0, "stiffness_damping_s": 0.0, "mass_damping_per_s": 0.0}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+    model: bool = False  # a change rebuilds the model and monitor
+    constraints: str = ""
+
+
+def parameter_specs(stagger_default: float, damping_defaults: dict) -> list[ParamSpec]:
+    """Every parameter of the node, in declaration order (defaults that depend on the file passed in)."""
+    P = ParamSpec
+    return [
+        P(
+            "gearset_file",
+            "",
+            'Gear-set YAML file; "" = the built-in paper example (gearset.example_path()).',
+            model=True,
+        ),
+        # ---- speed inputs
+        P("sun_speed_topic", "sun_speed", 'std_msgs/Float64 sun speed topic; "" disables it.', read_only=True),
+        P("ring_speed_topic", "", 'std_msgs/Float64 ring speed topic; "" disables it.', read_only=True),
+        P("carrier_speed_topic", "", 'std_msgs/Float64 carrier speed topic; "" disables it.', read_only=True),
+        P("joint_state_topic", "", 'sensor_msgs/JointState topic (velocity field); "" disables it.', read_only=True),
+        P("sun_joint", "sun_joint", 'JointState joint name of the sun; "" = not in the JointState.', read_only=True),
+        P("ring_joint", "ring_joint", 'JointState joint name of the ring; "" = not in the JointState.', read_only=True),
+        P(
+            "carrier_joint",
+            "carrier_joint",
+            'JointState joint name of the carrier; "" = not in the JointState.',
+            read_only=True,
+        ),
+        P("speed_units", "rpm", "Units of the Float64 speed topics.", constraints="rpm | rad/s | Hz"),
+        P(
+            "joint_state_units",
+            "rad/s",
+            "Units of JointState velocities (ROS convention, REP 103: rad/s).",
+            constraints="rpm | rad/s | Hz",
+        ),
+        P(
+            "speed_qos_reliability",
+            "reliable",
+            "Reliability of the speed subscriptions (best_effort also hears best-effort sensor publishers).",
+            read_only=True,
+            constraints="reliable | best_effort",
+        ),
+        P(
+            "speed_consistency_tolerance",
+            0.02,
+            "Relative tolerance of Willis' relation when two non-held members are measured [-].",
+            constraints="0 < x <= 1",
+        ),
+        P(
+            "stale_timeout_s",
+            1.0,
+            "No valid speed for this long [s]: diagnostics STALE; also the age limit for combining two members.",
+            constraints="> 0",
+        ),
+        P(
+            "reversible_members",
+            ["sun", "ring", "carrier"],
+            "Members allowed to run at a negative speed; a negative speed of any other member is rejected.",
+            constraints="subset of sun, ring, carrier",
+        ),
+        P("max_speed_rpm", 100000.0, "Absurd-speed limit: samples faster than this are rejected [rpm].", constraints="> 0"),
+        # ---- model
+        P("grid_min_hz", 100.0, "Lowest mesh frequency of the published force spectra [Hz].", model=True, constraints="> 0"),
+        P(
+            "grid_max_hz",
+            10000.0,
+            "Highest mesh frequency of the published force spectra [Hz].",
+            model=True,
+            constraints="> grid_min_hz",
+        ),
+        P("grid_points", 2000, "Points of the spectra grid (linear spacing).", model=True, constraints="2 to 20000"),
+        P(
+            "harmonics",
+            0,
+            "Transmission-error harmonics summed: 0 = all in the file, else 1..L.",
+            model=True,
+            constraints="0 to L",
+        ),
+        P(
+            "stagger_rad",
+            stagger_default,
+            "Right-to-left stagger gamma_stg [rad]; default: the gear-set file's transmission_error.stagger.",
+            model=True,
+        ),
+        P(
+            "damping_model",
+            "file",
+            'Damping: "file" (as the gear-set file says), "modal" (constant zeta) or "proportional" (C = eps K + eta M).',
+            model=True,
+            constraints="file | modal | proportional",
+        ),
+        P(
+            "modal_damping_ratio",
+            damping_defaults["modal_damping_ratio"],
+            'zeta [-] for damping_model "modal" (default: the file\'s, else 0.02).',
+            model=True,
+            constraints="0 < zeta < 1",
+        ),
+        P(
+            "stiffness_damping_s",
+            damping_defaults["stiffness_damping_s"],
+            'epsilon [s] for damping_model "proportional" (default: the file\'s, else 0).',
+            model=True,
+            constraints="0 to 1 s",
+        ),
+        P(
+            "mass_damping_per_s",
+            damping_defaults["mass_damping_per_s"],
+            'eta [1/s] for damping_model "proportional" (default: the file\'s, else 0).',
+            model=True,
+            constraints="0 to 1e6 1/s",
+        ),
+        P("warn_margin_percent", 10.0, "|margin| within this: WARN [%].", model=True, constraints="error <= warn <= 100"),
+        P("error_margin_percent", 3.0, "|margin| within this: ERROR [%].", model=True, constraints="0 < error <= warn"),
+        P(
+            "max_mode_frequency_hz",
+            20000.0,
+            "Modes above this natural frequency are not monitored [Hz].",
+            model=True,
+            constraints="> 0",
+        ),
+        # ---- outputs
+        P(
+            "output_dir",
+            "",
+            'Output directory (summary.json, recordings); "" = $ROS_HOME (or ~/.ros)/gear_dynamics/<YYYYmmdd-HHMMSS>.',
+            read_only=True,
+        ),
+        P("mcap_enabled", True, "Record an MCAP file into output_dir (the MCAP recorder layer).", read_only=True),
+        P(
+            "rerun_mode",
+            "save",
+            'rerun stream: "save" (.rrd in output_dir), "spawn" (a viewer), "connect" (rerun_url), "off".',
+            read_only=True,
+            constraints="save | spawn | connect | off",
+        ),
+        P("rerun_url", "", 'rerun viewer URL for rerun_mode "connect" ("" = the rerun default).', read_only=True),
+    ]
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Validated parameter values."""
+
+    gearset_file: str
+    sun_speed_topic: str
+    ring_speed_topic: str
+    carrier_speed_topic: str
+    joint_state_topic: str
+    sun_joint: str
+    ring_joint: str
+    carrier_joint: str
+    speed_units: str
+    joint_state_units: str
+    speed_qos_reliability: str
+    speed_consistency_tolerance: float
+    stale_timeout_s: float
+    reversible_members: tuple
+    max_speed_rpm: float
+    grid_min_hz: float
+    grid_max_hz: float
+    grid_points: int
+    harmonics: int
+    stagger_rad: float
+    damping_model: str
+    modal_damping_ratio: float
+    stiffness_damping_s: float
+    mass_damping_per_s: float
+    warn_margin_percent: float
+    error_margin_percent: float
+    max_mode_frequency_hz: float
+    output_dir: str
+    mcap_enabled: bool
+    rerun_mode: str
+    rerun_url: str
+
+    def speed_topic(self, member: str) -> str:
+        return getattr(self, f"{member}_speed_topic")
+
+    def joint(self, member: str) -> str:
+        return getattr(self, f"{member}_joint")
+
+    def model_key(self) -> tuple:
+        """The values the model depends on (damping values the damping model does not use left out)."""
+        unused = {
+            "file": ("modal_damping_ratio", "stiffness_damping_s", "mass_damping_per_s"),
+            "modal": ("stiffness_damping_s", "mass_damping_per_s"),
+            "proportional": ("modal_damping_ratio",),
+        }[self.damping_model]
+        return tuple(getattr(self, s) for s in MODEL_PARAMETERS if s not in unused)
+
+
+MODEL_PARAMETERS = tuple(s.name for s in parameter_specs(0.0, _ZERO_D) if s.model)
+GEARSET_FILE_HELP = parameter_specs(0.0, _ZERO_D)[0].description
+
+
+def _finite(name: str, value: float, *, low: float | None = None, high: float | None = None, low_open=True) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: {value!r} is not a finite number")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{name}: {value:g} is not allowed: must be {'>' if low_open else '>='} {low:g}")
+    if high is not None and value > high:
+        raise ValueError(f"{name}: {value:g} is out of range: must be <= {high:g}")
+    return value
+
+
+def _choice(name: str, value: str, options) -> str:
+    text = str(value).strip().lower()
+    allowed = {o.lower(): o for o in options}
+    if text not in allowed:
+        raise ValueError(f"{name}: {value!r} is not allowed (allowed: {', '.join(options)})")
+    return text
+
+
+def validate_config(values: dict) -> NodeConfig:
+    """NodeConfig from raw parameter values; ValueError naming the parameter if one is unusable.
+
+    The gear-set file and the damping values are checked by the loader when the model is
+    built (build_analysis), with the loader's own messages.
+    """
+    v = dict(values)
+    for member in MEMBERS:
+        v[f"{member}_speed_topic"] = str(v[f"{member}_speed_topic"]).strip()
+        v[f"{member}_joint"] = str(v[f"{member}_joint"]).strip()
+    v["joint_state_topic"] = str(v["joint_state_topic"]).strip()
+    topics = [(f"{m}_speed_topic", v[f"{m}_speed_topic"]) for m in MEMBERS] + [("joint_state_topic", v["joint_state_topic"])]
+    seen: dict[str, str] = {}
+    for name, topic in topics:
+        if topic and topic in seen:
+            raise ValueError(f"{name}: {topic!r} is also {seen[topic]}: give each input its own topic")
+        if topic:
+            seen[topic] = name
+    if v["joint_state_topic"]:
+        joints = [v[f"{m}_joint"] for m in MEMBERS if v[f"{m}_joint"]]
+        if not joints:
+            raise ValueError("sun_joint, ring_joint, carrier_joint: all empty, but joint_state_topic is set")
+        if len(set(joints)) != len(joints):
+            raise ValueError(f"sun_joint, ring_joint, carrier_joint: a joint name is given twice ({', '.join(joints)})")
+    v["speed_units"] = UNITS[_choice("speed_units", v["speed_units"], tuple(UNITS.values()))]
+    v["joint_state_units"] = UNITS[_choice("joint_state_units", v["joint_state_units"], tuple(UNITS.values()))]
+    v["speed_qos_reliability"] = _choice("speed_qos_reliability", v["speed_qos_reliability"], RELIABILITIES)
+    v["speed_consistency_tolerance"] = _finite("speed_consistency_tolerance", v["speed_consistency_tolerance"], low=0.0, high=1.0)
+    v["stale_timeout_s"] = _finite("stale_timeout_s", v["stale_timeout_s"], low=0.0, high=3600.0)
+    reversible = []
+    for m in v["reversible_members"]:
+        text = str(m).strip().lower()
+        if text in ("", "none"):
+            continue
+        if text not in MEMBERS:
+            raise ValueError(f"reversible_members: {m!r} is not one of {', '.join(MEMBERS)}")
+        reversible.append(text)
+    v["reversible_members"] = tuple(sorted(set(reversible), key=MEMBERS.index))
+    v["max_speed_rpm"] = _finite("max_speed_rpm", v["max_speed_rpm"], low=0.0)
+    v["grid_min_hz"] = _finite("grid_min_hz", v["grid_min_hz"], low=0.0)
+    v["grid_max_hz"] = _finite("grid_max_hz", v["grid_max_hz"], low=0.0)
+    if v["grid_max_hz"] <= v["grid_min_hz"]:
+        raise ValueError(f"grid_max_hz: {v['grid_max_hz']:g} Hz must be greater than grid_min_hz {v['grid_min_hz']:g} Hz")
+    if not 2 <= int(v["grid_points"]) <= 20000:
+        raise ValueError(f"grid_points: {v['grid_points']} is out of range (allowed: 2 to 20000)")
+    if int(v["harmonics"]) < 0:
+        raise ValueError(f"harmonics: {v['harmonics']} is not allowed: 0 (all in the file) or 1 to L")
+    v["stagger_rad"] = _finite("stagger_rad", v["stagger_rad"])
+    v["damping_model"] = _choice("damping_model", v["damping_model"], DAMPING_MODELS)
+    # the loader's ranges (gearset.parse_damping), checked whether or not the model in use needs them
+    ratio = _finite("modal_damping_ratio", v["modal_damping_ratio"])
+    if not 0.0 < ratio < 1.0:
+        raise ValueError(f"modal_damping_ratio: {ratio:g} is not allowed: a damping ratio between 0 and 1 (e.g. 0.02)")
+    v["modal_damping_ratio"] = ratio
+    v["stiffness_damping_s"] = _finite("stiffness_damping_s", v["stiffness_damping_s"], low=0.0, high=1.0, low_open=False)
+    v["mass_damping_per_s"] = _finite("mass_damping_per_s", v["mass_damping_per_s"], low=0.0, high=1e6, low_open=False)
+    if v["damping_model"] == "proportional" and v["stiffness_damping_s"] == 0.0 and v["mass_damping_per_s"] == 0.0:
+        raise ValueError('stiffness_damping_s, mass_damping_per_s: damping_model "proportional" needs one of them > 0')
+    v["warn_margin_percent"] = _finite("warn_margin_percent", v["warn_margin_percent"])
+    v["error_margin_percent"] = _finite("error_margin_percent", v["error_margin_percent"])
+    MarginBands(v["warn_margin_percent"], v["error_margin_percent"])  # ValueError with both values
+    v["max_mode_frequency_hz"] = _finite("max_mode_frequency_hz", v["max_mode_frequency_hz"], low=0.0)
+    v["rerun_mode"] = _choice("rerun_mode", v["rerun_mode"], RERUN_MODES)
+    v["gearset_file"] = str(v["gearset_file"]).strip()
+    return NodeConfig(**{k: v[k] for k in NodeConfig.__dataclass_fields__})
+
+
+# ======================================================================================
+# The model in service
+# ======================================================================================
+
+
+@dataclass
+class Analysis:
+    """Everything one model configuration gives: what the node publishes comes from here."""
+
+    config: NodeConfig
+    model: GearSetModel
+    spectra: Any  # ForcedResponse over the grid
+    monitor: ResonanceMonitor
+    occupancy: BandOccupancy
+    started_wall: str
+    crossings: list = field(default_factory=list)
+    last_f: float | None = None
+    first_t: float | None = None  # stamp [s] of the first accepted sample
+
+    @property
+    def gearset(self):
+        return self.model.gearset
+
+
+def gearset_overrides(cfg: NodeConfig) -> dict:
+    """Dotted-key loader overrides for the stagger and damping parameters (cli.overrides_from_args style)."""
+    out: dict = {"transmission_error.stagger": f"{cfg.stagger_rad!r} rad"}
+    if cfg.damping_model == "modal":
+        out["damping"] = {"model": "modal", "modal_ratio": cfg.modal_damping_ratio}
+    elif cfg.damping_model == "proportional":
+        out["damping"] = {
+            "model": "proportional",
+            "stiffness_coefficient": f"{cfg.stiffness_damping_s!r} s",
+            "mass_coefficient": f"{cfg.mass_damping_per_s!r} 1/s",
+        }
+    return out
+
+
+def build_analysis(cfg: NodeConfig) -> Analysis:
+    """Load, validate and compute; GearSetError or ValueError (one line) if it cannot be done."""
+    gs = load_gearset(cfg.gearset_file or None, gearset_overrides(cfg))
+    available = gs.excitation.harmonics
+    if cfg.harmonics > available:
+        raise ValueError(f"harmonics: {cfg.harmonics} is out of range (allowed: 0 = all, or 1 to {available} for {gs.name})")
+    if cfg.harmonics:
+        ex = gs.excitation
+        gs = gs.with_changes(
+            excitation=replace(ex, sun_planet=ex.sun_planet[: cfg.harmonics], ring_planet=ex.ring_planet[: cfg.harmonics])
+        )
+    model = GearSetModel(gs)
+    model.run_modal()
+    grid = model.default_frequency_grid(cfg.grid_min_hz, cfg.grid_max_hz, cfg.grid_points)
+    spectra = model.run_forced_response(grid)
+    monitor = ResonanceMonitor(
+        model,
+        bands=MarginBands(cfg.warn_margin_percent, cfg.error_margin_percent),
+        max_mode_frequency_hz=cfg.max_mode_frequency_hz,
+        grid_max_hz=cfg.grid_max_hz,
+    )
+    return Analysis(
+        config=cfg,
+        model=model,
+        spectra=spectra,
+        monitor=monitor,
+        occupancy=BandOccupancy(monitor, max_gap_s=cfg.stale_timeout_s),
+        started_wall=_dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+    )
+
+
+def file_defaults(path: str) -> tuple[float, dict]:
+    """The gear-set file's stagger and damping values: the defaults of those parameters."""
+    gs = load_gearset(path or None)
+    d = gs.damping
+    damping = {
+        "modal_damping_ratio": d.modal_ratio if d.model == "modal" else 0.02,
+        "stiffness_damping_s": d.stiffness_coefficient if d.model == "proportional" else 0.0,
+        "mass_damping_per_s": d.mass_coefficient if d.model == "proportional" else 0.0,
+    }
+    return float(gs.excitation.stagger), damping
+
+
+# ======================================================================================
+# Speed validation and fusion (no ROS here)
+# ======================================================================================
+
+
+@dataclass
+class Verdict:
+    accepted: bool
+    reason: str = ""  # a REJECT_REASONS entry or IGNORED_HELD_AT_REST when not accepted
+    speeds: dict | None = None  # member -> rad/s used
+    measured: list = field(default_factory=list)
+    mesh_frequency_hz: float = float("nan")
+
+
+class SpeedFusion:
+    """Checks speed samples and combines the latest valid speed of each member."""
+
+    def __init__(self, cfg: NodeConfig, model: GearSetModel):
+        self.cfg = cfg
+        self.model = model
+        self.latest: dict[str, tuple[float, float]] = {}  # member -> (rad/s, monotonic receipt time)
+
+    def reconfigure(self, cfg: NodeConfig, model: GearSetModel) -> None:
+        if model.gearset.held_member != self.model.gearset.held_member or model.gearset.sun_teeth != self.model.gearset.sun_teeth:
+            self.latest.clear()
+        self.cfg, self.model = cfg, model
+
+    def _held_equivalent_hz(self, member: str, rad_s: float) -> float:
+        gs = self.model.gearset
+        teeth = gs.ring_teeth if member == "ring" else gs.sun_teeth
+        return teeth * abs(rad_s) / (2.0 * math.pi)
+
+    def check_value(self, member: str, rad_s: float) -> str:
+        """'' if the value may be used, else the reason to reject it."""
+        if math.isnan(rad_s):
+            return "nan"
+        if math.isinf(rad_s):
+            return "infinite"
+        if abs(rad_s) * RPM_PER_RAD_S > self.cfg.max_speed_rpm:
+            return "too_fast"
+        if member == self.model.gearset.held_member:
+            return "held_member_moving" if self._held_equivalent_hz(member, rad_s) >= ZERO_MESH_FREQUENCY_HZ else ""
+        if rad_s < 0 and member not in self.cfg.reversible_members:
+            return "negative"
+        if float(self.model.mesh_frequency_hz(member, rad_s)) < ZERO_MESH_FREQUENCY_HZ:
+            return "zero"
+        return ""
+
+    def evaluate(self, values: dict[str, float], now_mono: float) -> Verdict:
+        """Verdict for one sample: ``values`` maps member -> rad/s for the members it carries."""
+        for member in MEMBERS:
+            if member in values:
+                reason = self.check_value(member, values[member])
+                if reason:
+                    return Verdict(False, reason)
+        held = self.model.gearset.held_member
+        own = [m for m in MEMBERS if m in values and m != held]
+        if not own:
+            return Verdict(False, IGNORED_HELD_AT_REST)
+        known = {m: values[m] for m in own}
+        for m, (value, at) in self.latest.items():
+            if m not in known and m != held and now_mono - at <= self.cfg.stale_timeout_s:
+                known[m] = value
+        if len(known) >= 2:
+            gs = self.model.gearset
+            residual = willis_residual(gs.sun_teeth, gs.ring_teeth, {held: 0.0, **known})
+            if residual > self.cfg.speed_consistency_tolerance:
+                return Verdict(False, "inconsistent")
+        primary = own[0]
+        speeds = {m: float(s) for m, s in self.model.speeds(primary, values[primary]).items()}
+        speeds.update(known)
+        speeds[held] = 0.0
+        for m in own:
+            self.latest[m] = (values[m], now_mono)
+        measured = [m for m in MEMBERS if m in known or m in values]
+        f = float(mesh_frequency_hz(self.model.gearset.sun_teeth, speeds["sun"], speeds["carrier"]))
+        return Verdict(True, "", speeds, measured, f)

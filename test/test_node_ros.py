@@ -1,0 +1,625 @@
+"""gear_dynamics_node and speed_ramp on real rclpy: the installed executables as subprocesses.
+
+Run inside a distro's environment (both are supported):
+
+    bash -c 'source scripts/env.sh kilted && python -m pytest -q test/test_node_ros.py'
+    bash -c 'source scripts/env.sh jazzy  && python -m pytest -q test/test_node_ros.py'
+
+Each test starts install*/gear_dynamics_ros/lib/gear_dynamics_ros/<program> (as ``ros2 run``
+would) with a params file, in a namespace of its own, on a ROS_DOMAIN_ID of this test
+process, with localhost discovery and ROS_LOG_DIR / ROS_HOME under tmp_path. An in-test
+rclpy node publishes speeds, calls the parameter services and checks what comes back
+against the model computed here directly (GearSetModel + ResonanceMonitor with the same
+parameters). Every wait has a deadline; no assertion is about timing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip("rclpy", reason="rclpy is not importable: source scripts/env.sh kilted|jazzy first")
+pytest.importorskip("gear_dynamics_msgs", reason="gear_dynamics_msgs is not importable: source scripts/env.sh first")
+
+from ros_helpers import Program, RosPeer, ShmJanitor, executable, pick_domain_id, ros_env, write_params  # noqa: E402
+
+if not executable("gear_dynamics_node").exists():
+    pytest.skip(
+        f"{executable('gear_dynamics_node')} is missing: run bash scripts/setup.sh (--distro jazzy) first",
+        allow_module_level=True,
+    )
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from gear_dynamics_msgs.msg import MeshForceSpectra, ModalFrequencies, ResonanceStatus  # noqa: E402
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+from gear_dynamics_ros.gearset import GearSetError, example_path, load_gearset  # noqa: E402
+from gear_dynamics_ros.kinematics import MEMBERS  # noqa: E402
+from gear_dynamics_ros.model import GearSetModel  # noqa: E402
+from gear_dynamics_ros.resonance import MarginBands, ResonanceMonitor  # noqa: E402
+
+NS = f"gdtest{os.getpid()}"
+NODE_FQ = f"/{NS}/gear_dynamics"
+RPM = 2 * math.pi / 60
+WARM_RPM = 600.0  # warm-up speed: OK level, far from every resonance
+START_TIMEOUT = 90.0  # model build on a loaded 2-core machine
+WAIT = 30.0
+
+QOS_LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+QOS_STATUS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+QOS_SPEED = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+QOS_DIAG = QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+
+#: parameters of every node under test: recorder layers off, so that these tests see the node alone
+BASE_PARAMS = {"mcap_enabled": False, "rerun_mode": "off"}
+
+
+def topic(name: str) -> str:
+    return f"/{NS}/{name}"
+
+
+# --------------------------------------------------------------------------------------
+# The model, computed here
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class Expected:
+    model: GearSetModel
+    monitor: ResonanceMonitor
+    spectra: object
+
+    def describe(self, member: str, rad_s: float) -> dict:
+        f = float(self.model.mesh_frequency_hz(member, rad_s))
+        return self.monitor.describe(self.monitor.evaluate(f), 0)
+
+
+def expected(overrides: dict | None = None) -> Expected:
+    """What the node must compute with its default grid, margins and mode limit."""
+    model = GearSetModel.from_file(None, overrides=overrides)
+    model.run_modal()
+    spectra = model.run_forced_response(np.linspace(100.0, 10000.0, 2000))
+    monitor = ResonanceMonitor(model, bands=MarginBands(10.0, 3.0), max_mode_frequency_hz=20000.0, grid_max_hz=10000.0)
+    return Expected(model, monitor, spectra)
+
+
+@pytest.fixture(scope="module")
+def paper() -> Expected:
+    return expected()
+
+
+def assert_status(st: ResonanceStatus, exp: Expected, member: str, rad_s: float) -> None:
+    d = exp.describe(member, rad_s)
+    assert st.mesh_frequency_hz == pytest.approx(d["mesh_frequency_hz"], rel=1e-9)
+    assert st.mode_index == d["mode_index"]
+    assert st.mode_frequency_hz == pytest.approx(d["mode_frequency_hz"], rel=1e-9)
+    assert st.mode_type == d["mode_type"]
+    assert st.harmonic == d["harmonic"]
+    assert st.margin_percent == pytest.approx(d["margin_percent"], rel=1e-9, abs=1e-9)
+    assert st.level == d["level"]
+    assert st.predicted_mesh_force_n == pytest.approx(d["predicted_mesh_force_n"], rel=1e-9)
+    assert st.predicted_mesh == d["predicted_mesh"]
+    speeds = exp.model.speeds(member, rad_s)
+    for m in MEMBERS:
+        assert getattr(st, f"{m}_speed_rad_s") == pytest.approx(float(speeds[m]), rel=1e-9, abs=1e-12)
+
+
+# --------------------------------------------------------------------------------------
+# Fixtures: the peer, the programs
+# --------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ros(tmp_path_factory):
+    """The in-test rclpy peer, on this test process's domain; Fast DDS leftovers removed at the end."""
+    tmp = tmp_path_factory.mktemp("ros_peer")
+    domain = pick_domain_id()
+    env = ros_env(domain, tmp)
+    mp = pytest.MonkeyPatch()
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_LOG_DIR", "ROS_HOME"):
+        mp.setenv(key, env[key])
+    mp.delenv("ROS_STATIC_PEERS", raising=False)
+    janitor = ShmJanitor()
+    peer = RosPeer(f"gear_dynamics_test_peer_{os.getpid()}")
+    peer.domain = domain
+    try:
+        yield peer
+    finally:
+        peer.close()
+        mp.undo()
+        janitor.clean()
+
+
+@pytest.fixture
+def launch(ros, tmp_path):
+    """launch(program, params) -> Program; every program is stopped (or killed) on teardown."""
+    programs: list[Program] = []
+
+    def start(name: str = "gear_dynamics_node", params: dict | None = None, node_name: str = "gear_dynamics") -> Program:
+        params_file = write_params(
+            tmp_path / f"{name}_{len(programs)}.yaml", f"/{NS}/{node_name}", {**BASE_PARAMS, **(params or {})}
+        )
+        args = ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:=/{NS}"]
+        prog = Program(name, args, ros_env(ros.domain, tmp_path), tmp_path / f"{name}_{len(programs)}.log")
+        programs.append(prog)
+        return prog
+
+    yield start
+    for prog in programs:
+        prog.close()
+
+
+def summary_of(tmp_path: Path) -> dict:
+    found = sorted((tmp_path / "ros_home" / "gear_dynamics").glob("*/summary.json"))
+    assert len(found) == 1, f"expected one summary.json under ROS_HOME, found {found}"
+    return json.loads(found[0].read_text(encoding="utf-8"))
+
+
+def wait_for_listener(ros: RosPeer, pub, node: Program) -> None:
+    assert ros.spin_until(lambda: pub.get_subscription_count() >= 1, START_TIMEOUT, while_alive=node), (
+        f"the node did not subscribe to {pub.topic_name}; output:\n{node.output()}"
+    )
+
+
+def warm_up(ros: RosPeer, publish, statuses: list, node: Program) -> None:
+    """Publish a warm-up sample until a status comes back (both directions matched)."""
+    for _ in range(int(WAIT / 0.25)):
+        publish()
+        if ros.spin_until(lambda: len(statuses) > 0, 0.25, while_alive=node):
+            return
+    raise AssertionError(f"no resonance status for the warm-up samples; output:\n{node.output()}")
+
+
+def float_publisher(ros: RosPeer, name: str):
+    pub = ros.node.create_publisher(Float64, topic(name), QOS_SPEED)
+    return pub, (lambda value: pub.publish(Float64(data=float(value))))
+
+
+def diagnostics_of(arrays: list) -> list:
+    """(level, message, {key: value}) of this test's node, in arrival order."""
+    out = []
+    for array in arrays:
+        for s in array.status:
+            values = {kv.key: kv.value for kv in s.values}
+            if values.get("node") == NODE_FQ:
+                out.append((s.level, s.message, values))
+    return out
+
+
+def stop_cleanly(node: Program, sig: int) -> None:
+    """The signal ends the node with status 0 and nothing alarming in its output."""
+    assert node.stop(sig, timeout=WAIT) == 0, node.output()
+    out = node.output()
+    assert "Traceback" not in out and "never retrieved" not in out, out
+
+
+def set_parameters(ros: RosPeer, *params: Parameter, atomically: bool = False):
+    service = f"{NODE_FQ}/set_parameters" + ("_atomically" if atomically else "")
+    srv = SetParametersAtomically if atomically else SetParameters
+    request = srv.Request(parameters=[p.to_parameter_msg() for p in params])
+    response = ros.call(srv, service, request, timeout=WAIT)
+    return response.result if atomically else response.results
+
+
+# --------------------------------------------------------------------------------------
+# gear_dynamics_node
+# --------------------------------------------------------------------------------------
+
+
+def test_statuses_match_the_model_and_late_subscribers_get_modes_and_spectra(ros, launch, paper, tmp_path):
+    node = launch()
+    pub, publish = float_publisher(ros, "sun_speed")
+    statuses = ros.collect(ResonanceStatus, topic("resonance_status"), QOS_STATUS)
+    wait_for_listener(ros, pub, node)
+    warm_up(ros, lambda: publish(WARM_RPM), statuses, node)
+
+    first = min((r for r in paper.monitor.resonances if r.harmonic == 1), key=lambda r: r.critical_mesh_frequency_hz)
+    rpm_at_first = first.critical_mesh_frequency_hz / float(paper.model.mesh_frequency_hz("sun", RPM))
+    rpms = [800.0, 1500.0, rpm_at_first * 1.001, -3000.0, 14000.0, 30000.0]
+    levels = {paper.describe("sun", v * RPM)["level"] for v in rpms}
+    assert levels == {0, 1, 2}, "the speeds must cover OK, WARN and ERROR"
+    for v in rpms:
+        publish(v)
+
+    def mine():
+        return [s for s in statuses if s.sun_speed_rad_s != pytest.approx(WARM_RPM * RPM)]
+
+    assert ros.spin_until(lambda: len(mine()) >= len(rpms), WAIT, while_alive=node), node.output()
+    got = mine()
+    assert len(got) == len(rpms)
+    for st, v in zip(got, rpms, strict=True):
+        assert list(st.measured_members) == ["sun"]
+        assert st.header.stamp.sec > 0
+        assert_status(st, paper, "sun", v * RPM)
+
+    # late joiners: transient local gives them the model published at start
+    modes = ros.collect(ModalFrequencies, topic("modal_frequencies"), QOS_LATCHED)
+    spectra = ros.collect(MeshForceSpectra, topic("mesh_force_spectra"), QOS_LATCHED)
+    assert ros.spin_until(lambda: modes and spectra, WAIT, while_alive=node), "no modal frequencies / spectra"
+    m = modes[0]
+    modal = paper.model.modal
+    gs = paper.model.gearset
+    assert (m.gearset_name, m.gearset_sha256, m.dof, m.rigid_body_modes) == (gs.name, gs.sha256, gs.dof, modal.rigid_body_modes)
+    assert len(m.modes) == len(modal.groups)
+    for got_mode, g in zip(m.modes, modal.groups, strict=True):
+        assert (got_mode.index, got_mode.multiplicity, got_mode.type, got_mode.sides, got_mode.dominant_motion) == (
+            g.number,
+            g.multiplicity,
+            g.type,
+            g.sides,
+            g.dominant_motion,
+        )
+        assert got_mode.frequency_hz == pytest.approx(g.frequency_hz, rel=1e-9)
+    s = spectra[0]
+    assert s.gearset_sha256 == gs.sha256
+    assert s.stagger_rad == gs.excitation.stagger
+    assert (s.damping_model, s.harmonics) == (gs.damping.model, gs.excitation.harmonics)
+    assert s.stiffness_damping_s == pytest.approx(gs.damping.stiffness_coefficient)
+    np.testing.assert_allclose(np.array(s.mesh_frequency_hz), paper.spectra.mesh_frequency_hz, rtol=1e-12)
+    assert [c.name for c in s.meshes] == paper.spectra.mesh_names
+    for i, curve in enumerate(s.meshes):
+        np.testing.assert_allclose(np.array(curve.amplitude_n), paper.spectra.peak[:, i], rtol=1e-9)
+
+    # SIGINT: exit 0, summary.json with the counts, the band occupancy and the resonances passed
+    stop_cleanly(node, signal.SIGINT)
+    summary = summary_of(tmp_path)
+    counts = summary["counts"]
+    assert counts["accepted"] == counts["statuses_published"] >= len(statuses)
+    assert counts["rejected_total"] == 0 and counts["internal_errors"] == 0
+    assert summary["gearset"]["sha256"] == gs.sha256
+    rows = {(r["mode"], r["harmonic"]): r for r in summary["band_occupancy"]}
+    assert rows[(first.number, 1)]["seconds_within_error_band"] > 0.0
+    fs = [paper.describe("sun", v * RPM)["mesh_frequency_hz"] for v in [WARM_RPM, *rpms]]
+    crossings = []
+    for a, b in zip(fs, fs[1:], strict=False):
+        lo, hi = sorted((a, b))
+        for r in paper.monitor.resonances:
+            if lo < r.critical_mesh_frequency_hz <= hi:
+                crossings.append((r.number, r.harmonic, "up" if b > a else "down"))
+    passed = [(p["mode"], p["harmonic"], p["direction"]) for p in summary["resonances_passed"]]
+    assert sorted(passed) == sorted(crossings) and crossings
+    assert "summary.json" in node.output()
+
+
+def test_parameter_change_republishes_and_a_refused_change_keeps_the_model(ros, launch, paper):
+    node = launch()
+    pub, publish = float_publisher(ros, "sun_speed")
+    statuses = ros.collect(ResonanceStatus, topic("resonance_status"), QOS_STATUS)
+    modes = ros.collect(ModalFrequencies, topic("modal_frequencies"), QOS_LATCHED)
+    spectra = ros.collect(MeshForceSpectra, topic("mesh_force_spectra"), QOS_LATCHED)
+    turned = expected({"transmission_error.stagger": f"{math.pi!r} rad"})  # computed while the node starts
+    wait_for_listener(ros, pub, node)
+    assert ros.spin_until(lambda: modes and spectra, WAIT, while_alive=node)
+    warm_up(ros, lambda: publish(WARM_RPM), statuses, node)
+    assert spectra[0].stagger_rad == 0.0
+
+    # a stagger of pi changes the excitation: the status at 2000 rpm differs
+    assert turned.describe("sun", 2000 * RPM) != paper.describe("sun", 2000 * RPM)
+    results = set_parameters(ros, Parameter("stagger_rad", Parameter.Type.DOUBLE, math.pi))
+    assert results[0].successful, results[0].reason
+    assert ros.spin_until(lambda: len(modes) >= 2 and len(spectra) >= 2, WAIT, while_alive=node), "not republished"
+    assert spectra[1].stagger_rad == pytest.approx(math.pi, rel=1e-15)
+    for i, curve in enumerate(spectra[1].meshes):
+        np.testing.assert_allclose(np.array(curve.amplitude_n), turned.spectra.peak[:, i], rtol=1e-9)
+    assert [m.frequency_hz for m in modes[1].modes] == pytest.approx([g.frequency_hz for g in turned.model.modal.groups])
+
+    n = len(statuses)
+    publish(2000.0)
+    assert ros.spin_until(lambda: len(statuses) > n, WAIT, while_alive=node)
+    assert_status(statuses[-1], turned, "sun", 2000 * RPM)
+
+    # refused changes: the reason comes back, the model in service stays
+    refused = [
+        set_parameters(ros, Parameter("gearset_file", Parameter.Type.STRING, "/nonexistent/gear set.yaml"))[0],
+        set_parameters(ros, Parameter("modal_damping_ratio", Parameter.Type.DOUBLE, 1.5))[0],
+        set_parameters(
+            ros,
+            Parameter("damping_model", Parameter.Type.STRING, "modal"),
+            Parameter("modal_damping_ratio", Parameter.Type.DOUBLE, -0.1),
+            atomically=True,
+        ),
+        set_parameters(ros, Parameter("warn_margin_percent", Parameter.Type.DOUBLE, 1.0))[0],  # below the error band
+    ]
+    assert [r.successful for r in refused] == [False] * 4
+    assert "cannot read gear-set file" in refused[0].reason and "/nonexistent/gear set.yaml" in refused[0].reason
+    assert "damping ratio between 0 and 1" in refused[1].reason
+    assert "damping ratio between 0 and 1" in refused[2].reason
+    assert "margins must satisfy" in refused[3].reason
+
+    n = len(statuses)
+    publish(2500.0)
+    assert ros.spin_until(lambda: len(statuses) > n, WAIT, while_alive=node)
+    assert_status(statuses[-1], turned, "sun", 2500 * RPM)
+    assert len(spectra) == 2 and len(modes) == 2, "a refused change must not republish"
+    stop_cleanly(node, signal.SIGINT)
+
+
+def test_rejected_samples_give_no_status_are_counted_and_diagnostics_go_stale(ros, launch, paper):
+    node = launch(params={"reversible_members": ["ring", "carrier"], "stale_timeout_s": 0.5})
+    pub, publish = float_publisher(ros, "sun_speed")
+    statuses = ros.collect(ResonanceStatus, topic("resonance_status"), QOS_STATUS)
+    arrays = ros.collect(DiagnosticArray, "/diagnostics", QOS_DIAG)
+    wait_for_listener(ros, pub, node)
+    assert ros.spin_until(lambda: diagnostics_of(arrays), WAIT, while_alive=node), "no diagnostics"
+    level, message, values = diagnostics_of(arrays)[0]
+    assert level == DiagnosticStatus.STALE and "no valid speed sample yet" in message
+    assert values["gearset_sha256"] == paper.model.gearset.sha256
+
+    warm_up(ros, lambda: publish(WARM_RPM), statuses, node)
+    bad = {"nan": [math.nan], "infinite": [math.inf, -math.inf], "negative": [-1000.0], "zero": [0.0, 0.5], "too_fast": [2e5]}
+    for values_ in bad.values():
+        for v in values_:
+            publish(v)
+    publish(2000.0)  # the one valid sample after the bad ones
+
+    def done(entry):
+        return all(int(entry[2][f"rejected_{k}"]) == len(v) for k, v in bad.items())
+
+    assert ros.spin_until(lambda: any(done(d) for d in diagnostics_of(arrays)), WAIT, while_alive=node), diagnostics_of(arrays)[
+        -1
+    ]
+    assert ros.spin_until(lambda: any(s.sun_speed_rad_s == pytest.approx(2000 * RPM) for s in statuses), WAIT)
+    after_warm_up = [s for s in statuses if s.sun_speed_rad_s != pytest.approx(WARM_RPM * RPM)]
+    assert len(after_warm_up) == 1, "only the valid sample may give a status"
+    assert_status(after_warm_up[0], paper, "sun", 2000 * RPM)
+
+    level, message, values = next(d for d in diagnostics_of(arrays) if done(d))
+    assert int(values["rejected_samples"]) == sum(len(v) for v in bad.values())
+    for reason in ("inconsistent", "held_member_moving", "stamp_backwards", "missing_joint", "missing_velocity"):
+        assert values[f"rejected_{reason}"] == "0"
+    assert values["accepted_samples"] == values["statuses_published"]
+    assert values["internal_errors"] == "0"
+
+    # speeds stop: STALE (after stale_timeout_s), and the message says so
+    assert ros.spin_until(
+        lambda: any(
+            d[0] == DiagnosticStatus.STALE and "no valid speed for more than 0.5 s" in d[1] for d in diagnostics_of(arrays)
+        ),
+        WAIT,
+        while_alive=node,
+    )
+    stop_cleanly(node, signal.SIGTERM)
+
+
+def test_joint_state_and_two_measured_members(ros, launch, paper):
+    node = launch(
+        params={"joint_state_topic": "joint_states", "ring_speed_topic": "ring_speed", "stale_timeout_s": 20.0},
+    )
+    gs = paper.model.gearset
+    assert gs.held_member == "carrier"
+    joints = ros.node.create_publisher(JointState, topic("joint_states"), QOS_SPEED)
+    ring_pub, publish_ring = float_publisher(ros, "ring_speed")
+    statuses = ros.collect(ResonanceStatus, topic("resonance_status"), QOS_STATUS)
+    arrays = ros.collect(DiagnosticArray, "/diagnostics", QOS_DIAG)
+    wait_for_listener(ros, joints, node)
+    wait_for_listener(ros, ring_pub, node)
+    stamp = [1_000]
+
+    def joint_state(names, velocities, sec=None):
+        msg = JointState()
+        stamp[0] += 1
+        msg.header.stamp.sec = stamp[0] if sec is None else sec
+        msg.name = list(names)
+        msg.velocity = [float(v) for v in velocities]
+        joints.publish(msg)
+        return msg.header.stamp.sec
+
+    warm = WARM_RPM * RPM
+    warm_up(ros, lambda: joint_state(["sun_joint"], [warm]), statuses, node)
+    assert list(statuses[0].measured_members) == ["sun"]
+
+    ws = 2000 * RPM
+    wr = -gs.sun_teeth / gs.ring_teeth * ws
+    n = len(statuses)
+    t_ok = joint_state(["sun_joint", "ring_joint", "other"], [ws, wr * 1.005, 3.0])  # within 2 %
+    joint_state(["ring_joint", "sun_joint"], [wr * 1.10, ws])  # inconsistent
+    joint_state(["carrier_joint"], [5.0])  # held member moving
+    joint_state(["carrier_joint"], [0.0])  # held member at rest: ignored
+    joint_state(["wheel"], [1.0])  # missing joint
+    joint_state(["sun_joint"], [])  # missing velocity
+    joint_state(["sun_joint"], [ws], sec=5)  # stamp backwards
+    joint_state(["ring_joint"], [wr * 0.997])  # ring alone + the latest sun: consistent
+    expected_counts = {
+        "inconsistent": 1,
+        "held_member_moving": 1,
+        "missing_joint": 1,
+        "missing_velocity": 1,
+        "stamp_backwards": 1,
+    }
+
+    def done(entry):
+        values = entry[2]
+        return (
+            all(int(values[f"rejected_{k}"]) == c for k, c in expected_counts.items()) and values["ignored_held_at_rest"] == "1"
+        )
+
+    assert ros.spin_until(lambda: any(done(d) for d in diagnostics_of(arrays)), WAIT, while_alive=node), diagnostics_of(arrays)[
+        -1:
+    ]
+    assert ros.spin_until(lambda: len(statuses) >= n + 2, WAIT, while_alive=node)
+    ros.spin_for(0.3)
+    got = statuses[n:]
+    assert len(got) == 2, [list(s.measured_members) for s in got]
+    first, second = got
+    # both measured: the measured ring value is reported, f_m from sun and (held) carrier
+    assert list(first.measured_members) == ["sun", "ring"]
+    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (t_ok, 0)
+    assert first.ring_speed_rad_s == pytest.approx(wr * 1.005, rel=1e-12)
+    assert first.carrier_speed_rad_s == 0.0
+    d = paper.describe("sun", ws)
+    assert first.mesh_frequency_hz == pytest.approx(d["mesh_frequency_hz"], rel=1e-9)
+    assert first.predicted_mesh_force_n == pytest.approx(d["predicted_mesh_force_n"], rel=1e-9)
+    assert (first.mode_index, first.level) == (d["mode_index"], d["level"])
+    # the ring sample alone is combined with the latest sun sample
+    assert list(second.measured_members) == ["sun", "ring"]
+    assert second.sun_speed_rad_s == pytest.approx(ws, rel=1e-12)
+    assert second.ring_speed_rad_s == pytest.approx(wr * 0.997, rel=1e-12)
+    assert second.mesh_frequency_hz == pytest.approx(d["mesh_frequency_hz"], rel=1e-9)
+
+    # a Float64 ring sample: the latest sun sample (from the JointState) is combined with it
+    n = len(statuses)
+    ring_rpm = wr * 0.999 / RPM
+    publish_ring(ring_rpm)
+    assert ros.spin_until(lambda: len(statuses) > n, WAIT, while_alive=node)
+    st = statuses[-1]
+    assert list(st.measured_members) == ["sun", "ring"]
+    assert st.ring_speed_rad_s == pytest.approx(ring_rpm * RPM, rel=1e-12)
+    assert st.sun_speed_rad_s == pytest.approx(ws, rel=1e-12)
+    n = len(statuses)
+    publish_ring(-ring_rpm)  # a reversed ring disagrees with the sun's direction
+    assert ros.spin_until(
+        lambda: any(d[2]["rejected_inconsistent"] == "2" for d in diagnostics_of(arrays)), WAIT, while_alive=node
+    )
+    assert len(statuses) == n
+    stop_cleanly(node, signal.SIGINT)
+
+
+def _broken_gearset(tmp_path: Path) -> tuple[Path, str]:
+    text = example_path().read_text(encoding="utf-8").replace("helix_angle: 21.5 deg", "helix_angle: 21.5")
+    path = tmp_path / "broken.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(GearSetError) as info:
+        load_gearset(path)
+    return path, str(info.value)
+
+
+@pytest.mark.parametrize("case", ["gearset_file", "speed_units", "integer_for_double", "damping"])
+def test_bad_configuration_refuses_to_start_with_status_2(ros, launch, tmp_path, case):
+    if case == "gearset_file":
+        path, message = _broken_gearset(tmp_path)
+        params = {"gearset_file": str(path)}
+        assert "helix_angle" in message and "has no unit" in message
+    elif case == "speed_units":
+        params, message = {"speed_units": "furlongs"}, "speed_units: 'furlongs' is not allowed (allowed: rpm, rad/s, Hz)"
+    elif case == "integer_for_double":
+        params, message = {"grid_min_hz": 100}, "grid_min_hz"
+    else:
+        params = {"damping_model": "proportional", "stiffness_damping_s": 0.0, "mass_damping_per_s": 0.0}
+        message = 'damping_model "proportional" needs one of them > 0'
+    node = launch(params=params)
+    assert node.wait(timeout=START_TIMEOUT) == 2
+    out = node.output()
+    assert message in out
+    assert "FATAL" in out and "Traceback" not in out
+
+
+# --------------------------------------------------------------------------------------
+# speed_ramp
+# --------------------------------------------------------------------------------------
+
+
+def test_speed_ramp_sweeps_on_both_topics_and_exits(ros, launch):
+    floats = ros.collect(Float64, topic("ramp_speed"), QOS_SPEED)
+    joints = ros.collect(JointState, topic("ramp_joints"), QOS_SPEED)
+    params = {
+        "topic": "ramp_speed",
+        "joint_state_topic": "ramp_joints",
+        "member": "ring",
+        "units": "rpm",
+        "start": 100.0,
+        "end": 700.0,
+        "duration_s": 1.0,
+        "rate_hz": 50.0,
+        "hold_s": 0.5,
+        "profile": "linear",
+        "wait_for_subscribers": 1,
+        "wait_timeout_s": 60.0,
+    }
+    ramp = launch("speed_ramp", params, node_name="speed_ramp")
+    assert ros.spin_until(lambda: not ramp.alive(), START_TIMEOUT)
+    assert ramp.wait(timeout=5) == 0, ramp.output()
+    ros.spin_for(0.3)
+    values = [m.data for m in floats]
+    assert len(values) > 20
+    assert values[-1] == 700.0 and 100.0 in values
+    assert all(b >= a for a, b in zip(values, values[1:], strict=False)), "a linear up-ramp never goes down"
+    assert all(list(m.name) == ["ring_joint"] for m in joints)
+    assert joints[-1].velocity[0] == pytest.approx(700.0 * RPM, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({"profile": "sine"}, "profile: 'sine' is not allowed (allowed: linear, triangle, steps)"),
+        ({"duration_s": 0.0}, "duration_s: 0 is not allowed: must be > 0"),
+        ({"topic": "", "joint_state_topic": ""}, "nothing to publish on"),
+        ({"member": "planet"}, "member: 'planet' is not allowed"),
+    ],
+)
+def test_speed_ramp_refuses_bad_parameters(ros, launch, params, message):
+    ramp = launch("speed_ramp", params, node_name="speed_ramp")
+    assert ramp.wait(timeout=START_TIMEOUT) == 2
+    out = ramp.output()
+    assert message in out and "Traceback" not in out
+
+
+# --------------------------------------------------------------------------------------
+# The node's pure parts (no process): profile and sample checks
+# --------------------------------------------------------------------------------------
+
+
+def test_ramp_profiles():
+    from gear_dynamics_ros.speed_ramp import profile_value, validate
+
+    base = {
+        "topic": "t",
+        "joint_state_topic": "",
+        "joint_name": "",
+        "member": "sun",
+        "units": "rpm",
+        "start": 100.0,
+        "end": 500.0,
+        "duration_s": 4.0,
+        "rate_hz": 10.0,
+        "hold_s": 1.0,
+        "profile": "linear",
+        "steps": 5,
+        "exit_when_done": True,
+        "wait_for_subscribers": 0,
+        "wait_timeout_s": 1.0,
+    }
+    linear = validate(base)
+    assert [profile_value(linear, t)[0] for t in (0.0, 1.0, 3.0, 5.0, 5.5)] == [100.0, 100.0, 300.0, 500.0, 500.0]
+    assert profile_value(linear, 6.0) == (500.0, True) and not profile_value(linear, 5.99)[1]
+    tri = validate({**base, "profile": "triangle"})
+    assert [profile_value(tri, t)[0] for t in (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)] == [100.0, 300.0, 500.0, 300.0, 100.0, 100.0]
+    steps = validate({**base, "profile": "steps"})
+    assert [profile_value(steps, t)[0] for t in (1.0, 1.7, 1.9, 4.9, 5.5)] == [100.0, 100.0, 200.0, 500.0, 500.0]
+    assert validate({**base, "joint_state_topic": "j"}).joint_name == "sun_joint"
+    with pytest.raises(ValueError, match="hold_s: -1 is not allowed"):
+        validate({**base, "hold_s": -1.0})
+
+
+def test_sample_checks_follow_the_gear_set(paper):
+    from gear_dynamics_ros.node import IGNORED_HELD_AT_REST, SpeedFusion, parameter_specs, validate_config
+
+    specs = parameter_specs(0.0, {"modal_damping_ratio": 0.02, "stiffness_damping_s": 0.0, "mass_damping_per_s": 0.0})
+    values = {s.name: s.default for s in specs}
+    cfg = validate_config({**values, "reversible_members": ["ring"], "max_speed_rpm": 5000.0})
+    fusion = SpeedFusion(cfg, paper.model)
+    assert fusion.check_value("sun", math.nan) == "nan"
+    assert fusion.check_value("sun", -math.inf) == "infinite"
+    assert fusion.check_value("sun", 6000 * RPM) == "too_fast"
+    assert fusion.check_value("sun", -100 * RPM) == "negative"
+    assert fusion.check_value("ring", -100 * RPM) == ""
+    assert fusion.check_value("sun", 1.0 * RPM) == "zero"  # 0.78 Hz mesh frequency
+    assert fusion.check_value("sun", 2.0 * RPM) == ""  # 1.57 Hz
+    assert fusion.check_value("carrier", 0.5 * RPM) == ""  # held, at rest
+    assert fusion.check_value("carrier", 5.0 * RPM) == "held_member_moving"
+    assert fusion.evaluate({"carrier": 0.0}, 0.0).reason == IGNORED_HELD_AT_REST
+    ok = fusion.evaluate({"sun": 1000 * RPM}, 0.0)
+    assert ok.accepted and ok.mesh_frequency_hz == pytest.approx(47 * 1000 / 60, rel=1e-12)
+    with pytest.raises(ValueError, match="reversible_members: 'planet'"):
+        validate_config({**values, "reversible_members": ["planet"]})
