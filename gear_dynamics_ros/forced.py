@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -111,14 +112,44 @@ def modal_receptance(omega_modes: np.ndarray, zeta: np.ndarray, omega: np.ndarra
     return 1.0 / (omega_modes**2 - lw**2 + 2j * zeta * omega_modes * lw)
 
 
+def _refine(re: np.ndarray, im: np.ndarray, t: np.ndarray, half_step: float) -> np.ndarray:
+    """Newton steps on dF/dθ from angles t (rows, candidates); returns |F| at the result.
+
+    cos(lθ), sin(lθ) come from cos θ, sin θ by angle addition, so each step costs one
+    trigonometric pair per point whatever the number of harmonics L."""
+    n_h = re.shape[1]
+    res = [re[:, l, None] for l in range(n_h)]
+    ims = [im[:, l, None] for l in range(n_h)]
+
+    def terms(theta):
+        """F, F' and F'' at theta: Σ_l Re(P_l e^{jlθ}) and its derivatives."""
+        c1, s1 = np.cos(theta), np.sin(theta)
+        c, s = c1, s1
+        f = d1 = d2 = 0.0
+        for l in range(n_h):
+            if l:
+                c, s = c * c1 - s * s1, s * c1 + c * s1
+            value = res[l] * c - ims[l] * s
+            f = f + value
+            d1 = d1 - (l + 1) * (res[l] * s + ims[l] * c)
+            d2 = d2 - (l + 1) ** 2 * value
+        return f, d1, d2
+
+    for _ in range(PEAK_NEWTON_STEPS):
+        _, d1, d2 = terms(t)
+        step = np.divide(d1, d2, out=np.zeros_like(d1), where=d2 != 0)
+        t = t - np.clip(step, -half_step, half_step)
+    return np.abs(terms(t)[0])
+
+
 def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
     """max over one cycle of |Re Σ_l P_l exp(j l θ)|, for P of shape (F, L, k) -> (F, k).
 
     The waveform is sampled at PEAK_SAMPLES_PER_HARMONIC points per period of the highest
-    harmonic; every sampled local maximum of |F| (at most 2L of them) is refined by Newton
-    steps on dF/dθ and the largest kept. Refining every basin, not just the best sample,
-    is what makes the result exact to rounding (a waveform's two largest lobes can be
-    nearly equal). One harmonic: the peak is |P| itself.
+    harmonic and the best sample refined by Newton steps on dF/dθ. A waveform's two largest
+    lobes can be nearly equal, so every other sampled local maximum that could still hold the
+    true peak (its sample within max|F''| Δθ²/8 of the refined best) is refined too: exact to
+    rounding. One harmonic: the peak is |P| itself.
     """
     n_f, n_h, n_k = harmonics.shape
     if n_h == 1:
@@ -128,22 +159,25 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
     l = np.arange(1, n_h + 1)
     n_s = PEAK_SAMPLES_PER_HARMONIC * n_h
     theta = 2 * np.pi * np.arange(n_s) / n_s
+    half_step = np.pi / n_s
     sampled = np.abs(re @ np.cos(np.outer(l, theta)) - im @ np.sin(np.outer(l, theta)))
+    rows = np.arange(sampled.shape[0])
+    best = np.argmax(sampled, axis=1)
+    peak = np.maximum(_refine(re, im, theta[best][:, None], half_step)[:, 0], sampled[rows, best])
+    # a lobe whose sample is lower than the peak by more than its curvature allows cannot win
+    curvature = (l**2 * np.abs(p)).sum(1)
     local = (sampled >= np.roll(sampled, 1, axis=1)) & (sampled >= np.roll(sampled, -1, axis=1))
-    n_c = min(2 * n_h, n_s)
-    candidates = np.argpartition(np.where(local, sampled, -1.0), n_s - n_c, axis=1)[:, n_s - n_c :]
-    t = theta[candidates]  # (F k, candidates)
-    re3, im3 = re[:, None, :], im[:, None, :]
-    for _ in range(PEAK_NEWTON_STEPS):
-        lt = l * t[..., None]
-        c, s = np.cos(lt), np.sin(lt)
-        d1 = -(l * (re3 * s + im3 * c)).sum(-1)  # d/dθ Re(P e^{jlθ})
-        d2 = -(l**2 * (re3 * c - im3 * s)).sum(-1)
-        step = np.divide(d1, d2, out=np.zeros_like(d1), where=d2 != 0)
-        t = t - np.clip(step, -np.pi / n_s, np.pi / n_s)
-    lt = l * t[..., None]
-    refined = np.abs((re3 * np.cos(lt) - im3 * np.sin(lt)).sum(-1)).max(axis=1)
-    return np.maximum(refined, sampled.max(axis=1)).reshape(n_f, n_k)
+    local[rows, best] = False
+    contender = local & (sampled >= (peak - 1.01 * curvature * half_step**2 / 2)[:, None])
+    doubt = np.flatnonzero(contender.any(axis=1))
+    if doubt.size:
+        n_c = min(2 * n_h, n_s)
+        scores = np.where(contender[doubt], sampled[doubt], -1.0)
+        candidates = np.argpartition(scores, n_s - n_c, axis=1)[:, n_s - n_c :]
+        refined = _refine(re[doubt], im[doubt], theta[candidates], half_step)
+        refined = np.where(np.take_along_axis(scores, candidates, 1) >= 0, refined, 0.0)
+        peak[doubt] = np.maximum(peak[doubt], refined.max(axis=1))
+    return peak.reshape(n_f, n_k)
 
 
 @dataclass
@@ -156,10 +190,15 @@ class ForcedResponse:
     harmonics: np.ndarray  # (F, L, 4N) complex mesh-force amplitudes [N]
     peak: np.ndarray  # (F, 4N) max |F_k(t)| over a mesh cycle [N]
     support_names: list[str]
-    support_peak: np.ndarray  # (F, n_supports) max |k q(t)| over a cycle [N or N*m]
+    support_harmonics: np.ndarray  # (F, L, n_supports) complex support-spring forces [N or N*m]
     excitation: Excitation
     damping: Damping
     modes_used: int
+
+    @cached_property
+    def support_peak(self) -> np.ndarray:
+        """(F, n_supports) max |k q(t)| over a mesh cycle [N or N*m], computed when asked."""
+        return waveform_peak(self.support_harmonics)
 
     def curve(self, name: str) -> np.ndarray:
         return self.peak[:, self.mesh_names.index(name)]
@@ -276,19 +315,18 @@ def forced_responses(
         (
             np.empty((freqs.size, n_h, n_mesh), dtype=complex),
             np.empty((freqs.size, n_mesh)),
-            np.empty((freqs.size, support_dofs.size)),
+            np.empty((freqs.size, n_h, support_dofs.size), dtype=complex),
         )
         for _ in excitations
     ]
     for start in range(0, freqs.size, chunk):
         part = slice(start, start + chunk)
         h = modal_receptance(w, zeta, 2 * np.pi * freqs[part], n_h)  # (F, L, modes)
-        for (_, forcing, b), (harm, peak, support_peak) in zip(cases, results, strict=True):
+        for (_, forcing, b), (harm, peak, support) in zip(cases, results, strict=True):
             out = np.stack([h[:, l] @ b[l] for l in range(n_h)], axis=1)  # (F, L, outputs)
             harm[part] = forcing.stiffness * (out[..., :n_mesh] - forcing.te_sign * forcing.te[None])
             peak[part] = waveform_peak(harm[part])
-            if support_dofs.size:
-                support_peak[part] = waveform_peak(out[..., n_mesh:])
+            support[part] = out[..., n_mesh:]
     return [
         ForcedResponse(
             gearset=gs,
@@ -297,12 +335,12 @@ def forced_responses(
             harmonics=harm,
             peak=peak,
             support_names=support_names,
-            support_peak=support_peak,
+            support_harmonics=support,
             excitation=ex,
             damping=damp,
             modes_used=int(sel.size),
         )
-        for (ex, _, _), (harm, peak, support_peak) in zip(cases, results, strict=True)
+        for (ex, _, _), (harm, peak, support) in zip(cases, results, strict=True)
     ]
 
 
