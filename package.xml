@@ -22,6 +22,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pint</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <!--
     No rosdep keys exist for these Python dependencies; they are pip-installed
     (see requirements/python.txt and setup.py install_requires):

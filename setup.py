@@ -51,6 +51,8 @@ setup(
         "mcap",
         "rerun-sdk",
         "rosbags",
+        "Pint",
+        "tqdm",
     ],
     extras_require={
         "test": ["pytest", "hypothesis"],

@@ -4,6 +4,7 @@
     gear-dynamics response [CONFIG] [--stagger RAD ...] [--f-min HZ] [--f-max HZ] [--points N]
                            [--json | --csv FILE] [--plot FILE.png]
     gear-dynamics campbell [CONFIG] [--member sun|ring|carrier] [--json] [--plot FILE.png]
+    gear-dynamics replay BAG ...            (see `gear-dynamics replay --help`)
 
 CONFIG defaults to the built-in paper example. Options override the file (stagger,
 damping, held member) so that cases can be compared without editing YAML. Bad input exits
@@ -102,6 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--member", choices=("sun", "ring", "carrier"), help="speed axis (default: the input member)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="FILE.png")
+
+    from .replay import add_replay_arguments
+
+    add_replay_arguments(sub.add_parser("replay", help="resonance analysis of a recorded bag (no ROS needed)"))
     return parser
 
 
@@ -230,6 +235,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     commands = {"modes": cmd_modes, "response": cmd_response, "campbell": cmd_campbell}
     try:
+        if args.command == "replay":
+            from .replay import run_replay_command
+
+            return run_replay_command(args)
         return commands[args.command](args)
     except (GearSetError, UsageError) as exc:
         print(f"gear-dynamics: error: {exc}", file=sys.stderr)

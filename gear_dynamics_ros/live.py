@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from .gearset import load_gearset
 from .kinematics import MEMBERS, mesh_frequency_hz, willis_residual
 from .model import GearSetModel
@@ -423,6 +425,40 @@ def file_defaults(path: str) -> tuple[float, dict]:
 # ======================================================================================
 
 
+def default_values(gearset_file: str = "") -> dict:
+    """Every parameter's default, with the stagger and damping of this gear-set file."""
+    stagger, damping = file_defaults(gearset_file)
+    values = {s.name: s.default for s in parameter_specs(stagger, damping)}
+    values["gearset_file"] = gearset_file
+    return values
+
+
+def value_reject_reasons(cfg: NodeConfig, model: GearSetModel, member: str, rad_s: np.ndarray) -> np.ndarray:
+    """Per value of one member [rad/s]: '' if usable, else the first reason that rejects it.
+
+    In order: nan, infinite, too_fast (above max_speed_rpm); for the held member
+    held_member_moving (it would make a mesh frequency >= 1 Hz); for the others negative
+    (member not reversible) and zero (mesh frequency below 1 Hz). Vectorised: the node
+    calls it with one value, the replay with a whole recording.
+    """
+    v = np.asarray(rad_s, dtype=float)
+    gs = model.gearset
+    with np.errstate(invalid="ignore", over="ignore"):
+        nan = np.isnan(v)
+        inf = np.isinf(v)
+        fast = np.abs(v) * RPM_PER_RAD_S > cfg.max_speed_rpm
+        if member == gs.held_member:
+            teeth = gs.ring_teeth if member == "ring" else gs.sun_teeth
+            conditions = [nan, inf, fast, teeth * np.abs(v) / (2.0 * math.pi) >= ZERO_MESH_FREQUENCY_HZ]
+            reasons = ["nan", "infinite", "too_fast", "held_member_moving"]
+        else:
+            negative = (v < 0) & (member not in cfg.reversible_members)
+            zero = np.asarray(model.mesh_frequency_hz(member, v)) < ZERO_MESH_FREQUENCY_HZ
+            conditions = [nan, inf, fast, negative, zero]
+            reasons = ["nan", "infinite", "too_fast", "negative", "zero"]
+    return np.select(conditions, reasons, default="")
+
+
 @dataclass
 class Verdict:
     accepted: bool
@@ -445,26 +481,9 @@ class SpeedFusion:
             self.latest.clear()
         self.cfg, self.model = cfg, model
 
-    def _held_equivalent_hz(self, member: str, rad_s: float) -> float:
-        gs = self.model.gearset
-        teeth = gs.ring_teeth if member == "ring" else gs.sun_teeth
-        return teeth * abs(rad_s) / (2.0 * math.pi)
-
     def check_value(self, member: str, rad_s: float) -> str:
         """'' if the value may be used, else the reason to reject it."""
-        if math.isnan(rad_s):
-            return "nan"
-        if math.isinf(rad_s):
-            return "infinite"
-        if abs(rad_s) * RPM_PER_RAD_S > self.cfg.max_speed_rpm:
-            return "too_fast"
-        if member == self.model.gearset.held_member:
-            return "held_member_moving" if self._held_equivalent_hz(member, rad_s) >= ZERO_MESH_FREQUENCY_HZ else ""
-        if rad_s < 0 and member not in self.cfg.reversible_members:
-            return "negative"
-        if float(self.model.mesh_frequency_hz(member, rad_s)) < ZERO_MESH_FREQUENCY_HZ:
-            return "zero"
-        return ""
+        return value_reject_reasons(self.cfg, self.model, member, np.array([rad_s]))[0]
 
     def evaluate(self, values: dict[str, float], now_mono: float) -> Verdict:
         """Verdict for one sample: ``values`` maps member -> rad/s for the members it carries."""

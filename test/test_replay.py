@@ -1,0 +1,242 @@
+"""Bag replay without ROS: synthetic rosbag2 MCAP bags written with the mcap library."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from gear_dynamics_ros.bag_reader import BagError, list_topics, read_field
+from gear_dynamics_ros.cli import main
+from gear_dynamics_ros.live import default_values, validate_config, value_reject_reasons
+from gear_dynamics_ros.replay import decimate, replay
+from gear_dynamics_ros.rosbags_types import typestore
+
+RAMP_RPM = np.linspace(130.0, 12700.0, 4000)  # sun speed, fixed carrier: f_m 100 Hz .. 10 kHz
+
+
+def _float64_cdr(value: float) -> bytes:
+    return b"\x00\x01\x00\x00" + struct.pack("<d", value)
+
+
+def write_bag(path: Path, speeds_rpm, *, joint_state=False, extra_topic=True, compression=CompressionType.ZSTD, chunk_size=4096):
+    """A bag like `ros2 bag record -s mcap` writes: one speed topic, optionally a second topic."""
+    store = typestore()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:
+        w = Writer(f, compression=compression, chunk_size=chunk_size)
+        w.start(profile="ros2", library="test")
+        if joint_state:
+            text, _ = store.generate_msgdef("sensor_msgs/msg/JointState", ros_version=2)
+            sid = w.register_schema("sensor_msgs/msg/JointState", "ros2msg", text.encode())
+            cid = w.register_channel("/joint_states", "cdr", sid)
+            js = store.types["sensor_msgs/msg/JointState"]
+            hdr = store.types["std_msgs/msg/Header"]
+            tm = store.types["builtin_interfaces/msg/Time"]
+        else:
+            sid = w.register_schema("std_msgs/msg/Float64", "ros2msg", b"float64 data\n")
+            cid = w.register_channel("/sun_speed", "cdr", sid)
+        other = None
+        if extra_topic:
+            osid = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+            other = w.register_channel("/chatter", "cdr", osid)
+        for i, rpm in enumerate(speeds_rpm):
+            t = 1_000_000_000 + i * 5_000_000  # 200 Hz
+            if joint_state:
+                msg = js(
+                    header=hdr(stamp=tm(sec=t // 10**9, nanosec=t % 10**9), frame_id=""),
+                    name=["ring_joint", "sun_joint"],
+                    position=np.zeros(2),
+                    velocity=np.array([0.0, rpm * 2 * np.pi / 60]),
+                    effort=np.zeros(0),
+                )
+                data = bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+            else:
+                data = _float64_cdr(rpm)
+            w.add_message(cid, log_time=t, publish_time=t, data=data, sequence=i)
+            if other is not None and i % 50 == 0:
+                w.add_message(other, log_time=t, publish_time=t, data=b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", sequence=i)
+        w.finish()
+    return path
+
+
+def _node_config(**changes):
+    return validate_config(default_values("") | changes)
+
+
+@pytest.fixture(scope="module")
+def ramp_bag(tmp_path_factory):
+    speeds = RAMP_RPM.copy()
+    speeds[[10, 20, 30]] = [np.nan, -50.0, 0.0]  # rejected: nan and zero; negative is fine (reversible)
+    return write_bag(tmp_path_factory.mktemp("bag") / "ramp.mcap", speeds), speeds
+
+
+def test_reader_gets_every_value_and_counts_topics(ramp_bag):
+    path, speeds = ramp_bag
+    s = read_field(path, "/sun_speed")
+    assert s.damage is None
+    np.testing.assert_array_equal(s.values, speeds)
+    assert s.log_time_ns[1] - s.log_time_ns[0] == 5_000_000
+    topics = list_topics(path)
+    assert topics["/sun_speed"].count == speeds.size
+    assert topics["/chatter"].count == len(range(0, speeds.size, 50))
+
+
+def test_replay_equals_the_monitor_sample_by_sample(ramp_bag, example):
+    path, speeds = ramp_bag
+    result = replay(path, "/sun_speed", member="sun", units="rpm")
+    assert result.model_source.startswith("built-in example")
+    reasons = dict(zip(*np.unique(result.reasons, return_counts=True), strict=True))
+    assert reasons == {"": speeds.size - 2, "nan": 1, "zero": 1}
+    # the same judgement as the node's, and the same model numbers
+    cfg = _node_config()
+    rad_s = speeds * 2 * np.pi / 60
+    np.testing.assert_array_equal(result.reasons, value_reject_reasons(cfg, example, "sun", rad_s))
+    ok = result.accepted
+    f_m = 47 * np.abs(rad_s[ok]) / (2 * np.pi)
+    np.testing.assert_allclose(result.evaluation.mesh_frequency_hz, f_m, rtol=1e-14)
+    direct = result.analysis.monitor.evaluate(f_m)
+    np.testing.assert_array_equal(result.evaluation.resonance_index, direct.resonance_index)
+    np.testing.assert_array_equal(result.evaluation.level, direct.level)
+    np.testing.assert_allclose(result.evaluation.force_n, direct.force_n, rtol=1e-12)
+    # the ramp passes through resonances: some time within the bands
+    assert result.analysis.occupancy.table()
+
+
+def test_joint_state_field_by_name_and_index_give_the_same_result(tmp_path):
+    bag = write_bag(tmp_path / "js" / "js_0.mcap", RAMP_RPM[:500], joint_state=True, extra_topic=False)
+    (tmp_path / "js" / "metadata.yaml").write_text(
+        yaml.safe_dump(
+            {"rosbag2_bagfile_information": {"version": 9, "storage_identifier": "mcap", "relative_file_paths": ["js_0.mcap"]}}
+        )
+    )
+    by_name = replay(tmp_path / "js", "/joint_states", "velocity[name=sun_joint]", member="sun")
+    by_index = replay(bag, "/joint_states", "velocity[1]", member="sun", units="rad/s")
+    assert by_name.units == "rad/s"  # JointState default (REP 103)
+    np.testing.assert_allclose(by_name.rad_s, RAMP_RPM[:500] * 2 * np.pi / 60, rtol=1e-15)
+    np.testing.assert_array_equal(by_name.evaluation.margin_percent, by_index.evaluation.margin_percent)
+    # header stamps are the time axis for stamped types
+    assert by_name.time_s[1] - by_name.time_s[0] == pytest.approx(0.005)
+
+
+def test_missing_topic_lists_the_topics(ramp_bag):
+    path, _ = ramp_bag
+    with pytest.raises(BagError, match=r"'/sun' is not in the bag; topics: /sun_speed \(std_msgs/msg/Float64\), /chatter"):
+        read_field(path, "/sun")
+
+
+def test_non_numeric_field_names_the_type_and_its_fields(tmp_path):
+    bag = write_bag(tmp_path / "js.mcap", RAMP_RPM[:20], joint_state=True, extra_topic=False)
+    with pytest.raises(
+        BagError,
+        match=r"field 'header' of sensor_msgs/msg/JointState is std_msgs/msg/Header, not a number "
+        r"\(its fields: stamp, frame_id\)",
+    ):
+        replay(bag, "/joint_states", "header", member="sun")
+    with pytest.raises(BagError, match=r"has no field 'speed' \(fields: header, name, position, velocity, effort\)"):
+        replay(bag, "/joint_states", "speed", member="sun")
+
+
+def test_truncated_bag_is_analysed_up_to_the_break(tmp_path, ramp_bag):
+    path, speeds = ramp_bag
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    s = read_field(cut, "/sun_speed")
+    assert s.damage and "reading stopped at byte" in s.damage
+    assert 0 < s.values.size < speeds.size
+    np.testing.assert_array_equal(s.values, speeds[: s.values.size])  # what came before is intact
+
+
+def _chunk_spans(path):
+    """(start, end) byte offsets of every chunk record in an MCAP file."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    spans = []
+    with open(path, "rb") as f:
+        start = 8
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                spans.append((start, f.tell()))
+            start = f.tell()
+    return spans
+
+
+def test_bit_flip_is_reported_where_it_is(tmp_path, ramp_bag):
+    path, speeds = ramp_bag
+    data = bytearray(path.read_bytes())
+    start, end = _chunk_spans(path)[len(_chunk_spans(path)) // 2]
+    data[(start + end) // 2] ^= 0x10  # inside the compressed data of a chunk half-way
+    bad = tmp_path / "flip.mcap"
+    bad.write_bytes(bytes(data))
+    s = read_field(bad, "/sun_speed")
+    assert s.damage and "reading stopped at byte" in s.damage
+    assert 0 < s.values.size < speeds.size
+    np.testing.assert_array_equal(s.values, speeds[: s.values.size])
+
+
+def test_decimation_keeps_the_sample_nearest_a_resonance():
+    t = np.arange(10) * 0.004  # 4 ms apart; 10 ms periods: [0,4,8] [12,16] [20,24,28] [32,36]
+    margin = np.array([5, -1, 3, 2, -8, 9, 0.5, -4, 7, 6.0])
+    keep = decimate(t, margin, 0.01)
+    np.testing.assert_array_equal(keep, [1, 3, 6, 9])
+    np.testing.assert_array_equal(decimate(t, margin, 0.0), np.arange(10))
+
+
+def test_cli_writes_every_output(ramp_bag, tmp_path, capsys):
+    path, speeds = ramp_bag
+    out = tmp_path / "out"
+    code = main(
+        [
+            "replay",
+            str(path),
+            "--speed-topic",
+            "/sun_speed",
+            "--member",
+            "sun",
+            "--units",
+            "rpm",
+            "--output",
+            str(out),
+            "--timeline-period",
+            "0",
+            "--progress",
+            "off",
+        ]
+    )
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "accepted 3998, rejected 2" in text
+    timeline = np.loadtxt(out / "timeline.csv", delimiter=",", skiprows=1)
+    assert timeline.shape == (speeds.size - 2, 9)
+    js = json.loads((out / "timeline.json").read_text())
+    np.testing.assert_allclose(js["mesh_frequency_hz"], timeline[:, 2], rtol=1e-8)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["rejected"] == {"nan": 1, "zero": 1}
+    bands = json.loads((out / "bands.json").read_text())
+    assert bands["modes"] and all(m["seconds_within_warning_band"] >= m["seconds_within_error_band"] for m in bands["modes"])
+    assert (out / "campbell.png").stat().st_size > 10_000
+    # the results MCAP, read back independently
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out / "replay.mcap"]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/resonance_status"]
+        msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+    assert len(msgs) == timeline.shape[0]
+    np.testing.assert_allclose([m.margin_percent for m in msgs], timeline[:, 6], rtol=1e-8)
+    assert {m.harmonic for m in msgs} <= {1, 2}
+
+
+def test_cli_bad_bag_exits_2_with_the_topics(ramp_bag, capsys):
+    path, _ = ramp_bag
+    assert main(["replay", str(path), "--speed-topic", "/nope", "--progress", "off"]) == 2
+    err = capsys.readouterr().err
+    assert "topics: /sun_speed (std_msgs/msg/Float64)" in err
+    assert main(["replay", "/no/such/bag", "--progress", "off"]) == 2
+    assert "no such bag" in capsys.readouterr().err
