@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import re
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,8 +28,9 @@ import numpy as np
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.stream_reader import get_chunk_data_stream, read_magic
 
 MESSAGE_OPCODE = 0x05
 CHANNEL_OPCODE = 0x04
@@ -201,6 +203,47 @@ def _full_name(name: str) -> str:
     return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
 
 
+#: the records the replay needs, parsed by the mcap library; every other record (message
+#: indexes above all: one entry per message) is skipped unread
+_PARSED = {
+    Opcode.SCHEMA: Schema,
+    Opcode.CHANNEL: Channel,
+    Opcode.CHUNK: Chunk,
+    Opcode.MESSAGE: Message,
+    Opcode.METADATA: Metadata,
+}
+
+
+def _records(f) -> Iterator:
+    """Top-level records of an MCAP stream, in file order, until the footer.
+
+    The mcap library's StreamReader parses every message-index entry in Python (two 8-byte
+    reads per message), which makes it ten times slower than the rest of the replay. Here the
+    record framing (opcode u8, length u64: the MCAP spec) is walked directly and only the
+    records in _PARSED are handed to the library's record classes; chunk CRCs are checked
+    when the chunk is decompressed (get_chunk_data_stream). A record cut short raises
+    _Damage with its byte offset.
+    """
+    read_magic(ReadDataStream(f))
+    while True:
+        at = f.tell()
+        head = f.read(9)
+        if len(head) < 9:
+            raise _Damage(f"the file ends inside a record header at byte {at} (no footer: the writer did not finish)")
+        opcode, length = _RECORD_HEADER.unpack(head)
+        if opcode == Opcode.FOOTER:
+            return
+        cls = _PARSED.get(opcode)
+        if cls is None:
+            f.seek(length, io.SEEK_CUR)
+            continue
+        body = f.read(length)
+        if len(body) < length:
+            raise _Damage(f"the file ends inside a {cls.__name__} record that starts at byte {at}")
+        stream = ReadDataStream(io.BytesIO(body))
+        yield cls.read(stream, length) if cls is Message else cls.read(stream)
+
+
 def read_field(path: str | Path, topic: str | None, field_path: str = "data", progress=None) -> FieldSeries:
     """Every value of ``field_path`` on ``topic``; BagError if the topic or field is wrong.
 
@@ -271,9 +314,8 @@ def read_field(path: str | Path, topic: str | None, field_path: str = "data", pr
     done = 0
     for file in files:
         with open(file, "rb") as f:
-            reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
             try:
-                for record in reader.records:
+                for record in _records(f):
                     if isinstance(record, Schema):
                         schemas[record.id] = record
                     elif isinstance(record, Channel):
@@ -377,6 +419,34 @@ def _add_single(record: Message, add_messages) -> None:
     add_messages(data, np.zeros(1, np.int64))
 
 
+def overview(path: str | Path) -> FieldSeries:
+    """Topics, message counts and metadata records, from the summary sections when every
+    file has one (instant), else by reading the bag (a file cut short has no summary)."""
+    from mcap.reader import make_reader
+
+    topics: dict[str, TopicInfo] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    files = bag_files(path)
+    try:
+        for file in files:
+            with open(file, "rb") as f:
+                reader = make_reader(f)
+                summary = reader.get_summary()
+                if summary is None or summary.statistics is None:
+                    raise _Damage("no summary")
+                counts = summary.statistics.channel_message_counts
+                for cid, ch in summary.channels.items():
+                    schema = summary.schemas.get(ch.schema_id)
+                    info = topics.setdefault(ch.topic, TopicInfo(ch.topic, schema.name if schema else "?"))
+                    info.count += counts.get(cid, 0)
+                for record in reader.iter_metadata():
+                    metadata[record.name] = dict(record.metadata)
+    except (_Damage, McapError, ValueError, EOFError, struct.error):
+        return read_field(path, None)
+    empty = np.zeros(0, np.int64)
+    return FieldSeries("", "", "", empty, empty, np.zeros(0), [str(f) for f in files], None, topics, metadata)
+
+
 def list_topics(path: str | Path) -> dict[str, TopicInfo]:
-    """Topics and message counts of a bag (reads the whole bag)."""
-    return read_field(path, None).topics
+    """Topics and message counts of a bag."""
+    return overview(path).topics

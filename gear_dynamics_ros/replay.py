@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bag_reader import BagError, FieldSeries, read_field
+from .bag_reader import BagError, FieldSeries, overview, read_field
 from .gearset import GearSetError
 from .kinematics import MEMBERS, UNIT_TO_RAD_S, mesh_frequency_hz
 from .live import NodeConfig, build_analysis, default_values, validate_config, value_reject_reasons
@@ -173,11 +173,11 @@ def replay(
     progress=None,
 ) -> ReplayResult:
     """Read the bag, rebuild the model, judge and evaluate every speed sample."""
-    overview = read_field(bag, None, progress=None)
-    params = _recorded_parameters(overview)
-    topic, field_path, recorded_member = _choose_topic(overview, params, speed_topic, field_path)
+    summary = overview(bag)
+    params = _recorded_parameters(summary)
+    topic, field_path, recorded_member = _choose_topic(summary, params, speed_topic, field_path)
     series = read_field(bag, topic, field_path or "data", progress=progress)
-    series.metadata = overview.metadata | series.metadata
+    series.metadata = summary.metadata | series.metadata
     notes: list[str] = []
     if series.damage:
         notes.append(f"bag damaged: {series.damage}; analysed the {series.values.size} messages before it")
