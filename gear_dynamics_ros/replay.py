@@ -147,14 +147,16 @@ def _choose_topic(series: FieldSeries, params: dict | None, topic: str | None, f
         member = None
         if params:
             for m in MEMBERS:
-                if params.get(f"{m}_speed_topic") and topic.lstrip("/") == str(params[f"{m}_speed_topic"]).lstrip("/"):
+                name = str(params.get(f"{m}_speed_topic") or "").strip("/")
+                if name and (topic.strip("/") == name or topic.endswith("/" + name)):
                     member = m
         return topic, field_path, member
     if params:
         for m in MEMBERS:
-            name = str(params.get(f"{m}_speed_topic") or "")
+            name = str(params.get(f"{m}_speed_topic") or "").strip("/")
             for t in series.topics:
-                if name and t.lstrip("/") == name.lstrip("/"):
+                # the node may have run in a namespace: "sun_speed" was recorded as "/ns/sun_speed"
+                if name and (t.strip("/") == name or t.endswith("/" + name)):
                     return t, field_path or "data", m
     floats = [t for t, info in series.topics.items() if info.type == "std_msgs/msg/Float64"]
     if len(floats) == 1:

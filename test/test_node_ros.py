@@ -623,3 +623,44 @@ def test_sample_checks_follow_the_gear_set(paper):
     assert ok.accepted and ok.mesh_frequency_hz == pytest.approx(47 * 1000 / 60, rel=1e-12)
     with pytest.raises(ValueError, match="reversible_members: 'planet'"):
         validate_config({**values, "reversible_members": ["planet"]})
+
+
+# --------------------------------------------------------------------------------------
+# Recording and replay
+# --------------------------------------------------------------------------------------
+
+
+def test_replay_of_the_recorded_run_equals_the_live_statuses(ros, launch, paper, tmp_path):
+    """The node records its run to MCAP; `gear-dynamics replay` of that file, with no
+    arguments but the file, rebuilds the model from the recorded metadata and gives the
+    same statuses, sample for sample, as the node published."""
+    from gear_dynamics_ros.replay import replay
+
+    out = tmp_path / "run"
+    node = launch(params={"mcap_enabled": True, "output_dir": str(out)})
+    statuses = ros.collect(ResonanceStatus, topic("resonance_status"), QOS_STATUS)
+    pub, publish = float_publisher(ros, "sun_speed")
+    wait_for_listener(ros, pub, node)
+    warm_up(ros, lambda: publish(WARM_RPM), statuses, node)
+    sweep = list(np.linspace(300.0, 12000.0, 120)) + [float("nan"), 0.0, 5000.0]
+    accepted = len(statuses) + len(sweep) - 2  # NaN and zero are rejected
+    for value in sweep:
+        publish(value)
+        ros.spin_for(0.01)
+    assert ros.spin_until(lambda: len(statuses) >= accepted, WAIT, while_alive=node), node.output()
+    stop_cleanly(node, signal.SIGINT)
+    files = sorted(out.glob("*.mcap"))
+    assert len(files) == 1, files
+    result = replay(files[0])
+    assert result.model_source.startswith("gear set recorded in the bag")
+    replayed = result.statuses()
+    assert len(replayed) == len(statuses)
+    for live, rep in zip(statuses, replayed, strict=True):
+        assert rep["mesh_frequency_hz"] == pytest.approx(live.mesh_frequency_hz, rel=1e-12)
+        assert rep["mode_index"] == live.mode_index and rep["harmonic"] == live.harmonic
+        assert rep["margin_percent"] == pytest.approx(live.margin_percent, rel=1e-12, abs=1e-12)
+        assert rep["level"] == live.level
+        assert rep["predicted_mesh_force_n"] == pytest.approx(live.predicted_mesh_force_n, rel=1e-12)
+        assert rep["predicted_mesh"] == live.predicted_mesh
+    reasons = dict(zip(*np.unique(result.reasons, return_counts=True), strict=True))
+    assert reasons.get("nan") == 1 and reasons.get("zero") == 1
