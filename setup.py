@@ -23,11 +23,7 @@ def config_data_files():
     for dirpath, dirnames, filenames in os.walk(config_root):
         dirnames.sort()
         rel_dir = os.path.relpath(dirpath, HERE)
-        files = [
-            os.path.join(rel_dir, name)
-            for name in sorted(filenames)
-            if not name.startswith(".")
-        ]
+        files = [os.path.join(rel_dir, name) for name in sorted(filenames) if not name.startswith(".")]
         if files:
             mapping[os.path.join("share", PACKAGE, rel_dir)] = files
     return sorted(mapping.items())
@@ -59,9 +55,7 @@ setup(
     },
     maintainer="gear_dynamics_ros maintainers",
     maintainer_email="maintainers@example.com",
-    description=(
-        "Vibration analysis for double-helical planetary gearboxes as a ROS 2 node."
-    ),
+    description=("Vibration analysis for double-helical planetary gearboxes as a ROS 2 node."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
