@@ -339,9 +339,7 @@ def assemble(gs: GearSet) -> Assembly:
             idx = node_dofs(member, node)
             mass[idx, idx] += inertia.diagonal()
         if body.connection.rigid:
-            if body.connection.distributed_mass:
-                pass  # already lumped into body.middle by the loader
-            continue
+            continue  # no beam: the loader lumped the connecting structure's mass at the middle node
         for element, (a, b) in enumerate(((0, 1), (1, 2))):
             k_e, m_e = beam_element(body.connection, body.half_length, timoshenko)
             dofs = np.concatenate([node_dofs(member, a), node_dofs(member, b)])

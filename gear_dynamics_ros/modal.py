@@ -75,10 +75,6 @@ class ModalResult:
     def rigid_body_modes(self) -> int:
         return int(self.rigid.sum())
 
-    @property
-    def elastic_groups(self) -> list[ModeGroup]:
-        return self.groups
-
     def group_of_mode(self) -> np.ndarray:
         """Index into ``groups`` of every mode (-1 for rigid-body modes)."""
         out = -np.ones(len(self.omega), dtype=int)

@@ -150,11 +150,11 @@ class GearSetModel:
         if member not in MEMBERS:
             raise ValueError(f"member {member!r} is not one of {MEMBERS}")
         resonances = self.resonances(stagger)
-        top = max_frequency_hz or 1.2 * max(r.frequency_hz for r in resonances) if resonances else 10000.0
+        if max_frequency_hz is None:
+            max_frequency_hz = 1.2 * max((r.frequency_hz for r in resonances), default=10000.0)
         per_rad_s = float(self.mesh_frequency_hz(member, 1.0))  # f_m per rad/s of the member
-        if speed_rpm is None:
-            max_fm = top / 1.0
-            speed_rpm = np.linspace(0.0, max_fm / per_rad_s * 60 / (2 * np.pi), 400)
+        if speed_rpm is None:  # up to where the first harmonic reaches the top frequency
+            speed_rpm = np.linspace(0.0, max_frequency_hz / per_rad_s * 60 / (2 * np.pi), 400)
         speed_rpm = np.asarray(speed_rpm, dtype=float)
         f_m = per_rad_s * speed_rpm * 2 * np.pi / 60
         return CampbellResult(self.modal, member, speed_rpm, f_m, self.gearset.excitation.harmonics, resonances, per_rad_s)

@@ -635,7 +635,7 @@ class GearDynamicsNode(Node):
                 sides=g.sides,
                 dominant_motion=g.dominant_motion,
             )
-            for g in modal.elastic_groups
+            for g in modal.groups
         ]
         return msg
 
