@@ -121,25 +121,26 @@ def _refine(re: np.ndarray, im: np.ndarray, t: np.ndarray, half_step: float) -> 
     res = [re[:, l, None] for l in range(n_h)]
     ims = [im[:, l, None] for l in range(n_h)]
 
-    def terms(theta):
-        """F, F' and F'' at theta: Σ_l Re(P_l e^{jlθ}) and its derivatives."""
+    def harmonic_trig(theta):
+        """cos(lθ), sin(lθ) for l = 1..L by angle addition from cos θ, sin θ."""
         c1, s1 = np.cos(theta), np.sin(theta)
-        c, s = c1, s1
-        f = d1 = d2 = 0.0
-        for l in range(n_h):
-            if l:
-                c, s = c * c1 - s * s1, s * c1 + c * s1
-            value = res[l] * c - ims[l] * s
-            f = f + value
-            d1 = d1 - (l + 1) * (res[l] * s + ims[l] * c)
-            d2 = d2 - (l + 1) ** 2 * value
-        return f, d1, d2
+        out = [(c1, s1)]
+        for _ in range(n_h - 1):
+            c, s = out[-1]
+            out.append((c * c1 - s * s1, s * c1 + c * s1))
+        return out
 
     for _ in range(PEAK_NEWTON_STEPS):
-        _, d1, d2 = terms(t)
+        d1 = d2 = 0.0
+        for l, (c, s) in enumerate(harmonic_trig(t)):
+            d1 = d1 - (l + 1) * (res[l] * s + ims[l] * c)  # F'(θ)
+            d2 = d2 - (l + 1) ** 2 * (res[l] * c - ims[l] * s)  # F''(θ)
         step = np.divide(d1, d2, out=np.zeros_like(d1), where=d2 != 0)
         t = t - np.clip(step, -half_step, half_step)
-    return np.abs(terms(t)[0])
+    f = 0.0
+    for l, (c, s) in enumerate(harmonic_trig(t)):
+        f = f + res[l] * c - ims[l] * s
+    return np.abs(f)
 
 
 def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
@@ -178,6 +179,39 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
         refined = np.where(np.take_along_axis(scores, candidates, 1) >= 0, refined, 0.0)
         peak[doubt] = np.maximum(peak[doubt], refined.max(axis=1))
     return peak.reshape(n_f, n_k)
+
+
+def time_shift_invariant(harmonics: np.ndarray) -> np.ndarray:
+    """Per waveform, P_l (P_1* / |P_1|)^l: equal for two waveforms that differ only by a
+    shift in time (P_l -> P_l e^{j l τ}), so their peaks are equal. (F, L, k) -> same."""
+    p1 = harmonics[:, :1]
+    unit = np.divide(np.conj(p1), np.abs(p1), out=np.zeros_like(p1), where=np.abs(p1) > 0)
+    return harmonics * unit ** np.arange(1, harmonics.shape[1] + 1)[None, :, None]
+
+
+def grouped_waveform_peak(harmonics: np.ndarray, groups: list[np.ndarray], rtol: float = 1e-8) -> np.ndarray:
+    """waveform_peak, computing once per group of time-shifted copies.
+
+    ``groups`` lists meshes that are often copies of each other (the same mesh type and
+    side of every planet: with equally spaced planets each is its neighbour's waveform one
+    planet-passing later). Where, at a frequency, a member's time-shift invariant equals the
+    first member's within ``rtol`` (of the waveform's size), its peak is the first member's;
+    everywhere else it is computed. Unequal spacing simply computes everything.
+    """
+    n_f, _, n_k = harmonics.shape
+    peak = np.empty((n_f, n_k))
+    invariant = time_shift_invariant(harmonics)
+    for members in groups:
+        lead = members[0]
+        peak[:, lead] = waveform_peak(harmonics[:, :, lead : lead + 1])[:, 0]
+        scale = np.abs(harmonics[:, :, lead]).sum(axis=1)
+        for k in members[1:]:
+            same = np.abs(invariant[:, :, k] - invariant[:, :, lead]).sum(axis=1) <= rtol * scale
+            peak[same, k] = peak[same, lead]
+            if not same.all():
+                rest = np.flatnonzero(~same)
+                peak[rest, k] = waveform_peak(harmonics[rest][:, :, k : k + 1])[:, 0]
+    return peak
 
 
 @dataclass
@@ -287,7 +321,7 @@ def forced_responses(
     excitations: list[Excitation],
     damping: Damping | None = None,
     max_mode_frequency_hz: float | None = None,
-    chunk: int = 2048,
+    chunk: int = 4096,
 ) -> list[ForcedResponse]:
     """Several excitations (e.g. stagger cases) over one grid, sharing the receptances."""
     a = modal.assembly
@@ -304,6 +338,8 @@ def forced_responses(
         raise ValueError("all excitations of one sweep must have the same number of harmonics")
     support_names, support_dofs, support_k = _support_dofs(a)
     n_mesh = len(a.meshes)
+    kinds = sorted({(m.kind, m.side) for m in a.meshes})
+    groups = [np.array([i for i, m in enumerate(a.meshes) if (m.kind, m.side) == key]) for key in kinds]
     # outputs per modal coordinate: mesh deflections g_k·Q_λ, then support-spring forces
     outputs = np.vstack([a.mesh_gradients @ modal.modes[:, sel], support_k[:, None] * modal.modes[support_dofs][:, sel]])
     cases = []
@@ -325,7 +361,7 @@ def forced_responses(
         for (_, forcing, b), (harm, peak, support) in zip(cases, results, strict=True):
             out = np.stack([h[:, l] @ b[l] for l in range(n_h)], axis=1)  # (F, L, outputs)
             harm[part] = forcing.stiffness * (out[..., :n_mesh] - forcing.te_sign * forcing.te[None])
-            peak[part] = waveform_peak(harm[part])
+            peak[part] = grouped_waveform_peak(harm[part], groups)
             support[part] = out[..., n_mesh:]
     return [
         ForcedResponse(
