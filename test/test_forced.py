@@ -156,3 +156,15 @@ def test_floating_sun_changes_half_stagger_curve_far_more_below_5khz(example):
         b = _sweep(floating, stagger, grid).peak.max(axis=1)
         change[stagger] = np.abs(b - a).mean() / a.mean()
     assert change[np.pi] > 2.0 * change[0.0], change
+
+
+@pytest.mark.parametrize("angles", [None, ["0 deg", f"{360 * 40 / 172} deg", f"{360 * 88 / 172} deg", f"{360 * 130 / 172} deg"]])
+def test_shared_peaks_of_time_shifted_meshes_equal_the_computed_ones(angles):
+    """Equal spacing: the planets' waveforms are time-shifted copies and share one peak
+    computation; unequal spacing: they are not, and every peak is computed. Both equal
+    waveform_peak of every mesh."""
+    model = model_from({"planets.angles": angles} if angles else {})
+    r = model.run_forced_response(np.linspace(200.0, 10000.0, 400), stagger=np.pi / 2)
+    assert np.allclose(r.peak, waveform_peak(r.harmonics), rtol=1e-8, atol=0)
+    spread = np.ptp([r.curve(f"sun-planet-{i}-left") for i in range(1, 5)], axis=0).max() / r.peak.max()
+    assert (spread < 1e-8) if angles is None else (spread > 1e-3)
