@@ -39,6 +39,7 @@ class ModeGroup:
     motion_shares: dict = field(default_factory=dict)  # kinetic-energy share per motion
     member_shares: dict = field(default_factory=dict)  # kinetic-energy share per member
     energy_shares: dict = field(default_factory=dict)  # strain-energy share per element group
+    element_shares: dict = field(default_factory=dict)  # strain-energy share of every element
 
     def as_dict(self) -> dict:
         return {
@@ -53,6 +54,7 @@ class ModeGroup:
             "motion_shares": self.motion_shares,
             "member_shares": self.member_shares,
             "strain_energy_shares": self.energy_shares,
+            "element_strain_energy_shares": self.element_shares,
         }
 
 
@@ -357,6 +359,7 @@ def classify(assembly, omega, modes, rigid, energy) -> list[ModeGroup]:
                 motion_shares={m: float(v) for m, v in zip(MOTIONS, motion, strict=True)},
                 member_shares={m: float(v[sel].mean()) for m, v in members.items()},
                 energy_shares={g: float(group_energy[gi, sel].mean()) for gi, g in enumerate(group_names)},
+                element_shares={name: float(energy[ei, sel].mean()) for ei, name in enumerate(names)},
             )
         )
         i = j

@@ -69,6 +69,9 @@ def test_pairs_and_symmetry_classes_of_the_example(example):
         # identical sides of opposite hand: every mode is left/right symmetric or antisymmetric
         assert g.sides in ("unison", "opposite"), g
         assert abs(sum(g.energy_shares.values()) - 1) < 1e-9
+        assert abs(sum(g.element_shares.values()) - 1) < 1e-9
+        meshes = sum(v for k, v in g.element_shares.items() if k.startswith("sun-planet"))
+        assert meshes == pytest.approx(g.energy_shares["sun-planet meshes"], abs=1e-12)
 
 
 def _excited_wavenumbers(model, harmonic, stagger=0.0):
