@@ -96,13 +96,13 @@ def main() -> int:
     def whole():
         model = GearSetModel(gs)
         model.run_modal()
-        return model.run_forced_responses(grid, list(STAGGERS))
+        return model.run_forced_responses(grid, list(STAGGERS), supports=False)
 
     t_whole, responses = timed(whole, args.repeat)
     model = GearSetModel(gs)
     model.run_modal()
     t_modal, _ = timed(lambda: GearSetModel(gs).run_modal(), args.repeat)
-    t_sweep, _ = timed(lambda: model.run_forced_responses(grid, [STAGGERS[0]]), args.repeat)
+    t_sweep, _ = timed(lambda: model.run_forced_responses(grid, [STAGGERS[0]], supports=False), args.repeat)
 
     # --- direct solve on a subset of the same grid (its cost is the same at every point)
     sub = grid[:: max(1, args.points // args.direct_points)]
@@ -139,7 +139,7 @@ def main() -> int:
     scaling = []
     for n in (1000, 2000, 5000, 10000, 20000, 50000):
         g = np.linspace(100.0, 10000.0, n)
-        t, _ = timed(lambda g=g: model.run_forced_responses(g, [0.0]), args.repeat)
+        t, _ = timed(lambda g=g: model.run_forced_responses(g, [0.0], supports=False), args.repeat)
         scaling.append({"points": n, "seconds": t, "us_per_point": 1e6 * t / n})
         print(f"    {n:6d} points: {t * 1e3:8.1f} ms  ({1e6 * t / n:6.2f} us/point)")
     results["scaling_points"] = scaling
@@ -153,7 +153,7 @@ def main() -> int:
         def whole_n(gs_n=gs_n):
             m = GearSetModel(gs_n)
             m.run_modal()
-            return m.run_forced_responses(grid, list(STAGGERS))
+            return m.run_forced_responses(grid, list(STAGGERS), supports=False)
 
         t, _ = timed(whole_n, max(1, args.repeat // 2))
         per_n.append({"planets": n, "dof": gs_n.dof, "seconds": t})

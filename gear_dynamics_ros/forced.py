@@ -106,10 +106,17 @@ def modal_forcing(modal: ModalResult, excitation: Excitation | None = None) -> M
 
 
 def modal_receptance(omega_modes: np.ndarray, zeta: np.ndarray, omega: np.ndarray, harmonics: int) -> np.ndarray:
-    """1 / (ω_λ² - l²ω² + j 2 l ζ_λ ω_λ ω), shape (F, L, modes) (Eq. 21b)."""
-    lw = omega[:, None] * np.arange(1, harmonics + 1)[None, :]  # (F, L)
-    lw = lw[:, :, None]
-    return 1.0 / (omega_modes**2 - lw**2 + 2j * zeta * omega_modes * lw)
+    """1 / (ω_λ² - l²ω² + j 2 l ζ_λ ω_λ ω), shape (F, L, modes) (Eq. 21b).
+
+    In real arithmetic, (a - jb) / (a² + b²): about twice as fast as a complex division."""
+    lw = (omega[:, None] * np.arange(1, harmonics + 1)[None, :])[:, :, None]  # (F, L, 1)
+    re = omega_modes**2 - lw**2
+    im = (2.0 * zeta * omega_modes) * lw
+    scale = 1.0 / (re * re + im * im)
+    out = np.empty(re.shape, dtype=complex)
+    out.real = re * scale
+    out.imag = -im * scale
+    return out
 
 
 def _refine(re: np.ndarray, im: np.ndarray, t: np.ndarray, half_step: float) -> np.ndarray:
@@ -322,8 +329,12 @@ def forced_responses(
     damping: Damping | None = None,
     max_mode_frequency_hz: float | None = None,
     chunk: int = 4096,
+    supports: bool = True,
 ) -> list[ForcedResponse]:
-    """Several excitations (e.g. stagger cases) over one grid, sharing the receptances."""
+    """Several excitations (e.g. stagger cases) over one grid, sharing the receptances.
+
+    ``supports=False`` leaves out the support-spring forces (ForcedResponse.support_names
+    empty): a third less work when only the mesh forces are wanted."""
     a = modal.assembly
     gs = a.gearset
     damp = damping or gs.damping
@@ -337,6 +348,8 @@ def forced_responses(
     if any(e.harmonics != n_h for e in excitations):
         raise ValueError("all excitations of one sweep must have the same number of harmonics")
     support_names, support_dofs, support_k = _support_dofs(a)
+    if not supports:
+        support_names, support_dofs, support_k = [], support_dofs[:0], support_k[:0]
     n_mesh = len(a.meshes)
     kinds = sorted({(m.kind, m.side) for m in a.meshes})
     groups = [np.array([i for i, m in enumerate(a.meshes) if (m.kind, m.side) == key]) for key in kinds]

@@ -391,7 +391,7 @@ def build_analysis(cfg: NodeConfig) -> Analysis:
     model = GearSetModel(gs)
     model.run_modal()
     grid = model.default_frequency_grid(cfg.grid_min_hz, cfg.grid_max_hz, cfg.grid_points)
-    spectra = model.run_forced_response(grid)
+    spectra = model.run_forced_response(grid, supports=False)
     monitor = ResonanceMonitor(
         model,
         bands=MarginBands(cfg.warn_margin_percent, cfg.error_margin_percent),

@@ -82,9 +82,10 @@ class GearSetModel:
         stagger: float | None = None,
         damping: Damping | None = None,
         max_mode_frequency_hz: float | None = None,
+        supports: bool = True,
     ) -> ForcedResponse:
         """Dynamic mesh forces over a grid of mesh frequencies (Eqs. 18-22)."""
-        return self.run_forced_responses(mesh_frequency_hz, [stagger], damping, max_mode_frequency_hz)[0]
+        return self.run_forced_responses(mesh_frequency_hz, [stagger], damping, max_mode_frequency_hz, supports)[0]
 
     def run_forced_responses(
         self,
@@ -92,11 +93,17 @@ class GearSetModel:
         staggers: list[float | None] = (None,),
         damping: Damping | None = None,
         max_mode_frequency_hz: float | None = None,
+        supports: bool = True,
     ) -> list[ForcedResponse]:
         """Several stagger cases over one grid (the receptances are computed once)."""
         grid = self.default_frequency_grid() if mesh_frequency_hz is None else np.asarray(mesh_frequency_hz, float)
         return forced_responses(
-            self.modal, grid, [self.excitation(s) for s in staggers], damping or self.gearset.damping, max_mode_frequency_hz
+            self.modal,
+            grid,
+            [self.excitation(s) for s in staggers],
+            damping or self.gearset.damping,
+            max_mode_frequency_hz,
+            supports=supports,
         )
 
     # ------------------------------------------------------------------ excited modes

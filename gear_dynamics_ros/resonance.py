@@ -86,7 +86,7 @@ class ResonanceMonitor:
         n = int(np.ceil(np.log(top / GRID_START_HZ) / np.log1p(grid_relative_step))) + 1
         self._log_step = np.log1p(grid_relative_step)
         self.grid_hz = GRID_START_HZ * np.exp(self._log_step * np.arange(n))
-        response = model.run_forced_response(self.grid_hz, stagger=self.stagger, damping=self.damping)
+        response = model.run_forced_response(self.grid_hz, stagger=self.stagger, damping=self.damping, supports=False)
         self.mesh_names = response.mesh_names
         self.grid_force_n = response.peak.max(axis=1)
         self.grid_mesh = response.peak.argmax(axis=1)
@@ -110,7 +110,7 @@ class ResonanceMonitor:
         mesh = self.grid_mesh[np.where(w < 0.5, below, below + 1)]
         beyond = f > self.grid_hz[-1]
         if beyond.any():
-            extra = self.model.run_forced_response(f[beyond], stagger=self.stagger, damping=self.damping)
+            extra = self.model.run_forced_response(f[beyond], stagger=self.stagger, damping=self.damping, supports=False)
             force[beyond] = extra.peak.max(axis=1)
             mesh[beyond] = extra.peak.argmax(axis=1)
         return Evaluation(f, index, margin, self.bands.level(margin), force, mesh)
