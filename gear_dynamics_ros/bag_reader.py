@@ -321,7 +321,12 @@ def read_field(path: str | Path, topic: str | None, field_path: str = "data", pr
                     elif isinstance(record, Channel):
                         on_channel(record)
                     elif isinstance(record, Chunk):
-                        stream, size = get_chunk_data_stream(record, validate_crc=True)
+                        try:
+                            stream, size = get_chunk_data_stream(record, validate_crc=True)
+                        except McapError:
+                            raise
+                        except Exception as exc:  # noqa: BLE001 - zstandard.ZstdError, lz4's RuntimeError: damage
+                            raise _Damage(f"a {record.compression} chunk does not decompress: {exc}") from None
                         data = stream.read(size)
                         starts, ids, chunk_channels = _scan_chunk(data)
                         for rec in chunk_channels:  # schemas and channels, in file order

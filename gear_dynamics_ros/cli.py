@@ -136,16 +136,14 @@ def held_member_overrides(held: str, data: dict | None) -> dict:
 
 
 def _read_yaml(path):
-    import yaml
-
-    from .gearset import example_path
+    """The file's data for the held-member overrides; None if unusable (the loader then says why)."""
+    from .gearset import GearSetError, read_gearset_yaml
 
     try:
-        with open(path or example_path(), "rb") as f:
-            data = yaml.safe_load(f)
-        return data if isinstance(data, dict) else None
-    except (OSError, yaml.YAMLError):
-        return None  # the loader reports it properly
+        data = read_gearset_yaml(path)
+    except GearSetError:
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def load_model(args):

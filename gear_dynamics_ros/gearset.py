@@ -3,8 +3,15 @@
 Every dimensional value in the file carries its unit, as a string ``"41.8 mm"`` or a
 mapping ``{value: 41.8, unit: mm}``; `pint` converts it to SI and checks its dimension.
 Values the file leaves out are derived from the geometry (docs/model.md, "Defaults").
-Anything wrong raises :class:`GearSetError`, whose message names the field, the value and
-what is allowed; nothing deeper than this module ever sees an unchecked value.
+Anything wrong raises :class:`GearSetError`, whose message names the field (dotted path),
+the value and what is allowed; nothing deeper than this module ever sees an unchecked value.
+
+Reading is defensive: the file must be a regular file of at most :data:`MAX_FILE_BYTES`;
+the YAML is read by a ``yaml.SafeLoader`` subclass (plain data only: mappings, lists,
+numbers, text), every tag is checked against the safe constructors before anything is
+constructed, and a key given twice is an error (PyYAML would silently keep the last).
+A quantity's number is read by a regular expression and ``float``, and only its unit by
+pint (no expression evaluation of file text: ``10**10**10 kg`` is refused, not computed).
 """
 
 from __future__ import annotations
@@ -12,6 +19,10 @@ from __future__ import annotations
 import difflib
 import hashlib
 import math
+import os
+import re
+import reprlib
+import stat
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
@@ -41,13 +52,18 @@ EXAMPLE_NAME = "sondkar_kahraman_2013.yaml"
 #: steel, used where a member gives no material
 STEEL = {"youngs_modulus": 206.8e9, "poisson_ratio": 0.3, "density": 7850.0}
 
+#: a gear-set file is a few kB; anything larger is not one (and is not read further)
+MAX_FILE_BYTES = 1 << 20
+#: transmission-error harmonics per mesh type
+MAX_HARMONICS = 50
+
 
 class GearSetError(ValueError):
-    """A gear-set file that cannot be used; the message says where and why."""
+    """A gear-set file that cannot be used; the message says where and why (one line)."""
 
     def __init__(self, field: str, message: str, source: str = ""):
-        self.field = field
-        self.reason = message
+        self.field = str(field)
+        self.reason = " ".join(str(message).split())
         self.source = source
         super().__init__(self._text())
 
@@ -72,6 +88,21 @@ def example_path() -> Path:
         if c.is_file():
             return c
     raise FileNotFoundError(f"built-in example {EXAMPLE_NAME} not found in {[str(c) for c in candidates]}")
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = 60
+_REPR.maxother = 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxset = _REPR.maxdict = 6
+_REPR.maxlevel = 3
+
+
+def _show(raw: Any) -> str:
+    """A value as it goes into a message: repr, but bounded (an alias bomb has a huge repr)."""
+    if type(raw).__name__ in ("date", "datetime"):
+        return raw.isoformat()
+    text = _REPR.repr(raw)
+    return text if len(text) <= 200 else text[:196] + " ..."
 
 
 # --------------------------------------------------------------------------------------
@@ -101,48 +132,132 @@ DIMENSIONS = {
 }
 _ANGLE_UNITS = {"radian", "degree", "arcminute", "arcsecond", "turn", "revolution"}
 
+#: the number at the start of a quantity: decimal, exponent, or nan/inf (refused later)
+_MAGNITUDE = re.compile(r"[-+]?(?:\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?|(?:nan|inf(?:inity)?)(?![A-Za-z_]))", re.I)
+#: small integer exponents (m^2, kg*m**2, m^-1) and the "1/" of a rate; what remains must be names and * /
+_UNIT_EXPONENT = re.compile(r"(?:\*\*|\^)\s*\(?\s*-?\d{1,2}\s*\)?(?![\d.])")
+_UNIT_ONE_OVER = re.compile(r"^\s*1\s*/")
+_UNIT_NAME = re.compile(r"^\(?[A-Za-z_]+\)?$")
+_MAX_QUANTITY_TEXT = 100
 
-def parse_quantity(raw: Any, field: str, dimension: str) -> float:
+
+def _unit_text_is_plain(unit: str) -> bool:
+    """Unit names joined by * and /, with small integer exponents: nothing pint would have to compute."""
+    rest = _UNIT_EXPONENT.sub(" ", _UNIT_ONE_OVER.sub("", unit, count=1))
+    rest = rest.replace("/", " / ").replace("*", " * ")
+    tokens = rest.split()
+    if not tokens:
+        return True  # "1/" alone: pint will refuse it
+    for i, tok in enumerate(tokens):
+        if tok in ("*", "/"):
+            if i == 0 or tokens[i - 1] in ("*", "/"):
+                return False
+        elif not _UNIT_NAME.match(tok):
+            return False
+    return tokens[-1] not in ("*", "/")
+
+
+def _as_float(number: int | float) -> float:
+    """float(), with a YAML integer too large for a float as infinity (then refused as not finite)."""
+    try:
+        return float(number)
+    except OverflowError:
+        return math.inf if number > 0 else -math.inf
+
+
+def parse_quantity(raw: Any, field: str, dimension: str, example: str | None = None) -> float:
     """SI value of a quantity written with its unit; GearSetError if not one."""
-    check, si, example = DIMENSIONS[dimension]
+    check, si, default_example = DIMENSIONS[dimension]
+    example = example or default_example
     if isinstance(raw, dict):
         extra = set(raw) - {"value", "unit"}
         if extra or "value" not in raw or "unit" not in raw:
-            raise GearSetError(field, f"{raw!r} is not a quantity: write '{example}' or {{value: ..., unit: ...}}")
-        raw = f"{raw['value']} {raw['unit']}"
-    if isinstance(raw, bool) or raw is None:
-        raise GearSetError(field, f"{raw!r} is not a quantity with a unit, e.g. '{example}'")
-    if isinstance(raw, (int, float)):
+            raise GearSetError(field, f"{_show(raw)} is not a quantity: write '{example}' or {{value: ..., unit: ...}}")
+        value, unit = raw["value"], raw["unit"]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise GearSetError(field, f"value {_show(value)} is not a number: write e.g. {{value: 41.8, unit: mm}}")
+        if not isinstance(unit, str) or not unit.strip():
+            raise GearSetError(field, f"unit {_show(unit)} is not a unit name: write e.g. {{value: 41.8, unit: mm}}")
+        shown = f"{value!r} {unit}"
+        magnitude, unit_text = _as_float(value), unit.strip()
+        if not math.isfinite(magnitude):
+            raise GearSetError(field, f"{shown!r} is not a finite number: write a finite value with its unit, e.g. '{example}'")
+    elif isinstance(raw, bool) or raw is None:
+        raise GearSetError(field, f"{_show(raw)} is not a quantity with a unit, e.g. '{example}'")
+    elif isinstance(raw, (int, float)):
+        if not math.isfinite(_as_float(raw)):
+            raise GearSetError(
+                field, f"{_show(raw)} is not a finite number: write a finite value with its unit, e.g. '{example}'"
+            )
         if raw == 0 and dimension != "angle":
             return 0.0
-        raise GearSetError(field, f"{raw!r} has no unit: write it with its unit, e.g. '{example}'")
-    if not isinstance(raw, str):
-        raise GearSetError(field, f"{raw!r} is not a quantity with a unit, e.g. '{example}'")
-    text = raw.strip().replace("µ", "u").replace("μ", "u")
+        raise GearSetError(field, f"{_show(raw)} has no unit: write it with its unit, e.g. '{example}'")
+    elif not isinstance(raw, str):
+        raise GearSetError(field, f"{_show(raw)} is not a quantity with a unit, e.g. '{example}'")
+    else:
+        shown = raw
+        text = raw.strip().replace("µ", "u").replace("μ", "u")
+        if len(text) > _MAX_QUANTITY_TEXT:
+            raise GearSetError(field, f"{_show(raw)} is not a quantity: too long; write a number and a unit, e.g. '{example}'")
+        m = _MAGNITUDE.match(text)
+        if not m:
+            raise GearSetError(field, f"{_show(raw)} is not a quantity: write a number and its unit, e.g. '{example}'")
+        magnitude = float(m.group())
+        unit_text = text[m.end() :].strip()
+        if not math.isfinite(magnitude):
+            raise GearSetError(
+                field, f"{_show(raw)} is not a finite number: write a finite value with its unit, e.g. '{example}'"
+            )
+        if not unit_text:
+            raise GearSetError(field, f"{_show(raw)} has no unit: write it with its unit, e.g. '{example}'")
+    unit_text = unit_text.replace("µ", "u").replace("μ", "u")
+    if not _unit_text_is_plain(unit_text):
+        raise GearSetError(
+            field,
+            f"{_show(shown)} is not a plain quantity: {unit_text!r} is not a unit "
+            f"(write a number and unit names joined by * and /, e.g. '{example}')",
+        )
     ureg = _units()
     try:
-        q = ureg.Quantity(text)
+        unit = ureg.parse_units(unit_text)
+        q = ureg.Quantity(magnitude, unit)
     except Exception as exc:  # noqa: BLE001 - pint raises several types for bad text
-        raise GearSetError(field, f"{raw!r} is not a quantity with a known unit ({exc}); e.g. '{example}'") from None
-    if not hasattr(q, "magnitude") or isinstance(q, (int, float)) or q.unitless:
-        raise GearSetError(field, f"{raw!r} has no unit: write it with its unit, e.g. '{example}'")
-    if dimension == "angle":
-        names = {str(u) for u in q.unit_items_names()} if hasattr(q, "unit_items_names") else {str(u) for u, _ in q.unit_items()}
-        if not q.dimensionless or not names <= _ANGLE_UNITS:
-            raise GearSetError(field, f"{raw!r} is not an angle: use rad or deg, e.g. '{example}'")
-        value = float(q.to("radian").magnitude)
-    else:
-        if not q.check(check):
-            raise GearSetError(field, f"{raw!r} has the wrong unit: expected a {dimension} such as '{example}' (SI: {si})")
-        value = float(q.to(si).magnitude)
+        raise GearSetError(field, f"{_show(shown)} has an unknown unit ({exc}); e.g. '{example}'") from None
+    try:
+        if dimension == "angle":
+            names = {str(u) for u, _ in q.unit_items()}
+            if not q.dimensionless or not names <= _ANGLE_UNITS:
+                raise GearSetError(field, f"{_show(shown)} is not an angle: use rad or deg, e.g. '{example}'")
+            value = float(q.to("radian").magnitude)
+        else:
+            if q.dimensionless:
+                raise GearSetError(field, f"{_show(shown)} has no unit: write it with its unit, e.g. '{example}'")
+            if not q.check(check):
+                raise GearSetError(
+                    field, f"{_show(shown)} has the wrong unit: expected a {dimension} such as '{example}' (SI: {si})"
+                )
+            value = float(q.to(si).magnitude)
+    except GearSetError:
+        raise
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        raise GearSetError(field, f"{_show(shown)} cannot be converted to {si} ({exc}); e.g. '{example}'") from None
     if not math.isfinite(value):
-        raise GearSetError(field, f"{raw!r} is not a finite number")
+        raise GearSetError(field, f"{_show(shown)} is not a finite number in {si}: write a finite value, e.g. '{example}'")
     return value
 
 
 # --------------------------------------------------------------------------------------
 # Reading helpers: each names the field on failure
 # --------------------------------------------------------------------------------------
+
+
+def _yaml_hint(raw: Any) -> str:
+    """YAML 1.1 reads yes/no/on/off as booleans and 2024-01-31 as a date: say so."""
+    if isinstance(raw, bool):
+        return " (YAML reads an unquoted yes/no/on/off/true/false as a boolean: quote it)"
+    if type(raw).__name__ in ("date", "datetime"):
+        return " (YAML reads an unquoted date as a date: quote it)"
+    return ""
 
 
 class _Reader:
@@ -153,7 +268,10 @@ class _Reader:
         if data is None:
             data = {}
         if not isinstance(data, dict):
-            raise GearSetError(path or "(top level)", f"expected a mapping of keys, got {type(data).__name__} {data!r}")
+            raise GearSetError(
+                path or "(top level)",
+                f"expected a mapping of keys ({', '.join(list(allowed)[:4])}, ...), got {_kind(data)} {_show(data)}",
+            )
         self.data = data
         unknown = [k for k in data if k not in allowed]
         if unknown:
@@ -163,9 +281,12 @@ class _Reader:
             raise GearSetError(self.at(key), f"unknown key{hint} (allowed here: {', '.join(sorted(allowed))})")
         for key, required in allowed.items():
             if required and key not in data:
-                raise GearSetError(self.at(key), "missing: this field is required")
+                hint = _REQUIRED_HINTS.get(
+                    key, "a mapping of keys, as in config/sondkar_kahraman_2013.yaml" if key in _SECTIONS else ""
+                )
+                raise GearSetError(self.at(key), f"missing: this field is required{f' ({hint})' if hint else ''}")
 
-    def at(self, key: str) -> str:
+    def at(self, key: Any) -> str:
         return f"{self.path}.{key}" if self.path else str(key)
 
     def has(self, key: str) -> bool:
@@ -184,33 +305,40 @@ class _Reader:
         low_inclusive: bool = False,
         default: float | None = None,
         allow_rigid: bool = False,
+        example: str | None = None,
     ) -> float:
         field = self.at(key)
+        example = example or DIMENSIONS[dimension][2]
         if not self.has(key):
             if default is None:
-                raise GearSetError(field, "missing: this field is required")
+                raise GearSetError(field, f"missing: this field is required (a {dimension} such as '{example}')")
             return default
         raw = self.data[key]
         if allow_rigid and isinstance(raw, str) and raw.strip().lower() in ("rigid", "inf", "infinite"):
             return math.inf
-        value = parse_quantity(raw, field, dimension)
-        _check_range(field, raw, value, low, high, low_inclusive, DIMENSIONS[dimension][1])
+        try:
+            value = parse_quantity(raw, field, dimension, example)
+            _check_range(field, raw, value, low, high, low_inclusive, dimension, example)
+        except GearSetError as exc:
+            if allow_rigid:
+                raise GearSetError(exc.field, f"{exc.reason}; or 'rigid'") from None
+            raise
         return value
 
     def integer(self, key: str, *, low: int, high: int, default: int | None = None) -> int:
         field = self.at(key)
         if not self.has(key):
             if default is None:
-                raise GearSetError(field, "missing: this field is required")
+                raise GearSetError(field, f"missing: this field is required (a whole number, {low} to {high})")
             return default
         raw = self.data[key]
         if isinstance(raw, bool) or not isinstance(raw, int):
             if isinstance(raw, float) and raw.is_integer():
                 raw = int(raw)
             else:
-                raise GearSetError(field, f"{raw!r} is not a whole number (allowed: {low} to {high})")
+                raise GearSetError(field, f"{_show(raw)} is not a whole number (allowed: {low} to {high}){_yaml_hint(raw)}")
         if not low <= raw <= high:
-            raise GearSetError(field, f"{raw} is out of range (allowed: {low} to {high})")
+            raise GearSetError(field, f"{_show(raw)} is out of range (allowed: {low} to {high})")
         return raw
 
     def choice(self, key: str, options: tuple[str, ...], default: str | None = None) -> str:
@@ -220,11 +348,11 @@ class _Reader:
                 raise GearSetError(field, f"missing: one of {', '.join(options)}")
             return default
         raw = self.data[key]
-        text = str(raw).strip().lower()
+        text = str(raw).strip().lower() if isinstance(raw, str) else None
         if text not in options:
-            close = difflib.get_close_matches(text, options, n=1, cutoff=0.4)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise GearSetError(field, f"{raw!r} is not allowed (allowed: {', '.join(options)}){hint}")
+            close = difflib.get_close_matches(text, options, n=1, cutoff=0.4) if text else []
+            hint = f"; did you mean '{close[0]}'?" if close else _yaml_hint(raw)
+            raise GearSetError(field, f"{_show(raw)} is not allowed (allowed: {', '.join(options)}){hint}")
         return text
 
     def boolean(self, key: str, default: bool) -> bool:
@@ -232,31 +360,96 @@ class _Reader:
             return default
         raw = self.data[key]
         if not isinstance(raw, bool):
-            raise GearSetError(self.at(key), f"{raw!r} is not true or false")
+            raise GearSetError(self.at(key), f"{_show(raw)} is not allowed (allowed: true, false)")
         return raw
 
     def text(self, key: str, default: str | None = None) -> str:
         if not self.has(key):
             if default is None:
-                raise GearSetError(self.at(key), "missing: this field is required")
+                raise GearSetError(self.at(key), "missing: this field is required (a text)")
             return default
         raw = self.data[key]
         if not isinstance(raw, (str, int, float)) or isinstance(raw, bool):
-            raise GearSetError(self.at(key), f"{raw!r} is not a text")
+            raise GearSetError(self.at(key), f"{_show(raw)} is not a text{_yaml_hint(raw)}")
         return str(raw)
 
     def sub(self, key: str, allowed: dict[str, bool]) -> _Reader:
         return _Reader(self.data.get(key), self.at(key), allowed)
 
 
-def _check_range(field, raw, value, low, high, low_inclusive, si):
+#: what a required key holds, for the "missing" message
+_REQUIRED_HINTS = {
+    "name": "a text",
+    "count": "a whole number, 1 to 64",
+    "teeth": "a whole number",
+    "mass": "a mass such as '2.4 kg'",
+    "face_width": "a length such as '30 mm'",
+    "normal_module": "a length such as '1.81 mm'",
+    "helix_angle": "an angle such as '21.5 deg'",
+    "normal_pressure_angle": "an angle such as '22.5 deg'",
+    "radial": "a stiffness such as '100 N/um'",
+    "axial": "a stiffness such as '23 N/um'",
+    "tilt": "a rotational stiffness such as '5e6 N*m/rad'",
+    "sun_planet_stiffness": "a stiffness such as '564 N/um', a list per planet, or {left: [...], right: [...]}",
+    "ring_planet_stiffness": "a stiffness such as '531 N/um', a list per planet, or {left: [...], right: [...]}",
+    "sun_planet": "a list of harmonics [{amplitude: 0.405 um, phase: -0.769 rad}, ...]",
+    "ring_planet": "a list of harmonics [{amplitude: 0.483 um, phase: -0.709 rad}, ...]",
+    "amplitude": "a length such as '0.405 um'",
+    "phase": "an angle such as '-0.769 rad'",
+    "model": "modal or proportional",
+    "youngs_modulus": "a pressure such as '206.8 GPa'",
+    "poisson_ratio": "a number such as 0.3",
+    "density": "a density such as '7850 kg/m^3'",
+    "diametral_inertia": "an inertia such as '0.002 kg*m^2'",
+    "polar_inertia": "an inertia such as '0.004 kg*m^2'",
+    "side": "a mapping {mass: ..., diametral_inertia: ..., polar_inertia: ...}",
+    "outer": "a length such as '75 mm'",
+    "inner": "a length such as '30 mm'",
+    "left": "a stiffness or a list per planet",
+    "right": "a stiffness or a list per planet",
+}
+_SECTIONS = {
+    "planets",
+    "tooth_geometry",
+    "sun",
+    "planet",
+    "ring",
+    "carrier",
+    "planet_bearing",
+    "meshes",
+    "transmission_error",
+    "damping",
+    "support",
+}
+
+
+def _kind(data: Any) -> str:
+    names = {list: "a list", str: "a text", int: "a number", float: "a number", bool: "a boolean"}
+    return names.get(type(data), type(data).__name__)
+
+
+def _allowed_text(low, high, low_inclusive, dimension) -> str:
+    """'more than 0 kg and at most 1e+05 kg', in degrees for angles."""
+    unit, scale = ("deg", 180.0 / math.pi) if dimension == "angle" else (DIMENSIONS[dimension][1], 1.0)
+    parts = []
     if low is not None:
-        bad = value < low if low_inclusive else value <= low
-        if bad:
-            op = ">=" if low_inclusive else ">"
-            raise GearSetError(field, f"{raw!r} is not allowed: must be {op} {low:g} {si}")
-    if high is not None and value > high:
-        raise GearSetError(field, f"{raw!r} is out of range: must be <= {high:g} {si}")
+        parts.append(f"{'at least' if low_inclusive else 'more than'} {low * scale:g} {unit}")
+    if high is not None:
+        parts.append(f"at most {high * scale:g} {unit}")
+    return " and ".join(parts)
+
+
+def _check_range(field, raw, value, low, high, low_inclusive, dimension, example=None):
+    """GearSetError naming the value and the allowed range if value is outside it (NaN is outside)."""
+    if low is None and high is None:
+        return
+    too_small = low is not None and not (value >= low if low_inclusive else value > low)
+    too_large = high is not None and not value <= high
+    if too_small or too_large:
+        allowed = _allowed_text(low, high, low_inclusive, dimension)
+        what = "too small" if too_small else "too large"
+        example = example or DIMENSIONS[dimension][2]
+        raise GearSetError(field, f"{_show(raw)} is {what} (allowed: {allowed}; e.g. '{example}')")
 
 
 # Plausibility ranges (SI): a value outside is a typo or a unit slip, not a gearbox
@@ -319,42 +512,202 @@ def load_gearset(path: str | Path | None = None, overrides: dict | None = None) 
     ``overrides`` replaces values after reading, with dotted keys as in the file, e.g.
     ``{"transmission_error.stagger": "3.14159 rad"}``; they are validated the same way.
     """
-    p = Path(path) if path is not None else example_path()
+    p = Path(path).expanduser() if path is not None else example_path()
     source = str(p)
+    return parse_gearset(_read_file(p, source), source=source, overrides=overrides)
+
+
+def read_gearset_yaml(path: str | Path | None = None) -> Any:
+    """The parsed YAML of a gear-set file, read as load_gearset reads it (regular files of at
+    most 1 MiB, safe tags only); GearSetError if it cannot be read or parsed."""
+    p = Path(path).expanduser() if path is not None else example_path()
     try:
-        data_bytes = p.read_bytes()
+        return _load_yaml(_read_file(p, str(p)))
+    except yaml.YAMLError as exc:
+        raise _yaml_error(exc).with_source(str(p)) from None
+
+
+def _read_file(p: Path, source: str) -> bytes:
+    """The bytes of a regular file of at most MAX_FILE_BYTES; GearSetError otherwise (never blocks on a FIFO)."""
+
+    def fail(why: str) -> GearSetError:
+        return GearSetError("", f"cannot read gear-set file: {why}", source)
+
+    try:
+        st = os.stat(p)
     except OSError as exc:
-        raise GearSetError("", f"cannot read gear-set file: {exc.strerror or exc}", source) from None
-    return parse_gearset(data_bytes, source=source, overrides=overrides)
+        why = exc.strerror or str(exc)
+        if isinstance(exc, FileNotFoundError):
+            why += f" (looked for {p.absolute()})"
+        raise fail(why) from None
+    except ValueError as exc:  # an embedded NUL character
+        raise fail(f"the path is not usable ({exc})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise fail("it is a directory, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = (
+            "a character device"
+            if stat.S_ISCHR(st.st_mode)
+            else "a block device"
+            if stat.S_ISBLK(st.st_mode)
+            else "a FIFO"
+            if stat.S_ISFIFO(st.st_mode)
+            else "a socket"
+            if stat.S_ISSOCK(st.st_mode)
+            else "not a regular file"
+        )
+        raise fail(f"it is {kind}, not a regular file")
+    too_big = f"it is larger than {MAX_FILE_BYTES} bytes (1 MiB), far more than a gear-set file needs"
+    if st.st_size > MAX_FILE_BYTES:
+        raise fail(too_big)
+    try:
+        with open(p, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise fail(exc.strerror or str(exc)) from None
+    if len(data) > MAX_FILE_BYTES:
+        raise fail(too_big)
+    return data
+
+
+class _GearSetLoader(yaml.SafeLoader):
+    """PyYAML's SafeLoader (plain data only), used through :func:`_load_yaml`, which checks
+    every node of the composed document before constructing anything."""
+
+
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+_SAFE_TAGS = frozenset(tag for tag in _GearSetLoader.yaml_constructors if tag is not None)
+
+
+def _short_tag(tag: str) -> str:
+    return "!!" + tag[len("tag:yaml.org,2002:") :] if tag.startswith("tag:yaml.org,2002:") else tag
+
+
+def _line(node) -> str:
+    return f"line {node.start_mark.line + 1}"
+
+
+def _load_yaml(data: bytes) -> Any:
+    """yaml.safe_load, plus: tags outside the safe set, keys given twice and values that
+    their tag cannot construct (``!!int x``) are GearSetErrors naming the dotted path."""
+    loader = _GearSetLoader(data)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(loader, node)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def _check_nodes(loader: _GearSetLoader, root) -> None:
+    seen_nodes: set[int] = set()  # aliases: every node once (an alias bomb is a small graph)
+    stack = [(root, "")]
+    while stack:
+        node, path = stack.pop()
+        if id(node) in seen_nodes:
+            continue
+        seen_nodes.add(id(node))
+        where = path or "(top level)"
+        if node.tag not in _SAFE_TAGS:
+            raise GearSetError(
+                where,
+                f"the tag {_short_tag(node.tag)!r} ({_line(node)}) is not allowed: a gear-set file is plain YAML data "
+                "(mappings, lists, numbers, text); it is read with safe loading, which constructs no objects",
+            )
+        if isinstance(node, yaml.ScalarNode):
+            try:
+                loader.construct_object(node)  # cached: construct_document reuses it
+            except (ValueError, TypeError, KeyError, ArithmeticError, yaml.YAMLError) as exc:
+                raise GearSetError(
+                    where, f"{node.value!r} ({_line(node)}) cannot be read as {_short_tag(node.tag)}: {exc}"
+                ) from None
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((item, f"{path}[{i}]") for i, item in reversed(list(enumerate(node.value))))
+        elif isinstance(node, yaml.MappingNode):
+            first: dict[tuple, Any] = {}
+            children = []
+            for key_node, value_node in node.value:
+                if key_node.tag == _MERGE_TAG:  # <<: *defaults
+                    children.append((value_node, path))
+                    continue
+                if not isinstance(key_node, yaml.ScalarNode):
+                    raise GearSetError(where, f"a key at {_line(key_node)} is a {key_node.id}: keys must be plain names")
+                name = key_node.value
+                dotted = f"{path}.{name}" if path else name
+                ident = (key_node.tag, name)
+                if ident in first:
+                    raise GearSetError(
+                        dotted,
+                        f"duplicate key: given at {_line(first[ident])} and again at {_line(key_node)}; "
+                        "give each key once (YAML would silently keep the last)",
+                    )
+                first[ident] = key_node
+                children.append((key_node, where))
+                children.append((value_node, dotted))
+            stack.extend(reversed(children))
+
+
+def _yaml_error(exc: yaml.YAMLError) -> GearSetError:
+    if isinstance(exc, yaml.reader.ReaderError):
+        char = exc.character[0] if isinstance(exc.character, bytes) else exc.character
+        if exc.encoding != "unicode":  # a decoding error: exc.character is the offending byte
+            what = f"byte 0x{char:02x} at position {exc.position} is not valid {exc.encoding} ({exc.reason})"
+            return GearSetError("", f"not a UTF-8 text file: {what}; save the gear-set file as UTF-8")
+        return GearSetError("", f"character #x{char:04x} at position {exc.position} is not allowed in YAML (a control character)")
+    mark = getattr(exc, "problem_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown place"
+    problem = getattr(exc, "problem", None) or str(exc)
+    context = getattr(exc, "context", None)
+    if not context:
+        detail = problem
+    elif str(context).startswith("while"):
+        detail = f"{problem} ({context})"
+    else:
+        detail = f"{context}, {problem}"
+    return GearSetError("", f"YAML syntax error at {where}: {detail}")
 
 
 def parse_gearset(data_bytes: bytes | str, source: str = "<string>", overrides: dict | None = None) -> GearSet:
+    """A GearSet from the text of a gear-set file; GearSetError (naming ``source``) if it is not usable."""
     if isinstance(data_bytes, str):
-        data_bytes = data_bytes.encode()
+        data_bytes = data_bytes.encode("utf-8", errors="surrogatepass")
+    if len(data_bytes) > MAX_FILE_BYTES:
+        raise GearSetError("", f"larger than {MAX_FILE_BYTES} bytes (1 MiB), far more than a gear-set file needs", source)
     digest = hashlib.sha256(data_bytes).hexdigest()
     try:
-        data = yaml.safe_load(data_bytes)
+        data = _load_yaml(data_bytes)
+    except GearSetError as exc:
+        raise exc.with_source(source) from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown place"
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise GearSetError("", f"YAML syntax error at {where}: {problem}", source) from None
+        raise _yaml_error(exc).with_source(source) from None
+    except RecursionError:
+        raise GearSetError("", "nested too deeply to be a gear-set file", source) from None
+    if data is None:
+        raise GearSetError(
+            "(top level)", "the file is empty (or only comments): a gear set is a mapping with name:, planets:, sun:, ...", source
+        )
     if not isinstance(data, dict):
-        raise GearSetError("", f"expected a mapping at the top level, got {type(data).__name__}", source)
+        raise GearSetError(
+            "(top level)", f"expected a mapping of keys (name:, planets:, sun:, ...), got {_kind(data)} {_show(data)}", source
+        )
     for key, value in (overrides or {}).items():
         _set_dotted(data, key, value)
     try:
         return _resolve(data, source, digest)
     except GearSetError as exc:
         raise exc.with_source(source) from None
+    except RecursionError:  # a self-referencing alias (&a [*a]) shown in a message
+        raise GearSetError("", "a value refers to itself (recursive YAML alias)", source) from None
 
 
 def _set_dotted(data: dict, key: str, value: Any) -> None:
+    """data[a][b][c] = value for key "a.b.c"; copies each mapping on the way (YAML aliases share them)."""
     node = data
     parts = key.split(".")
     for part in parts[:-1]:
-        if not isinstance(node.get(part), dict):
-            node[part] = {}
+        node[part] = dict(node[part]) if isinstance(node.get(part), dict) else {}
         node = node[part]
     node[parts[-1]] = value
 
@@ -370,7 +723,7 @@ def _material(r: _Reader, key: str) -> Material:
     e = m.quantity("youngs_modulus", "pressure", low=1e6, high=2e12)
     nu_raw = m.raw("poisson_ratio")
     if isinstance(nu_raw, bool) or not isinstance(nu_raw, (int, float)) or not -0.99 < nu_raw < 0.5:
-        raise GearSetError(m.at("poisson_ratio"), f"{nu_raw!r} is not allowed: a number between -1 and 0.5")
+        raise GearSetError(m.at("poisson_ratio"), f"{_show(nu_raw)} is not allowed: a number between -1 and 0.5 (e.g. 0.3)")
     rho = m.quantity("density", "density", low=10.0, high=3e4)
     return Material(e, e / (2 * (1 + float(nu_raw))), rho)
 
@@ -388,7 +741,9 @@ def _support(r: _Reader, member: str, held: bool) -> np.ndarray:
         values.append(s.quantity(dof, dim, default=default, allow_rigid=True, **rng))
     if not held and values[5] == math.inf:
         raise GearSetError(
-            s.at("theta_z"), f"'rigid' holds the {member} against rotation, but operation.held_member is not {member}"
+            s.at("theta_z"),
+            f"'rigid' holds the {member} against rotation, but operation.held_member is not {member} "
+            f"(allowed: a rotational stiffness such as '5e6 N*m/rad', or operation.held_member: {member})",
         )
     return np.array(values)
 
@@ -417,6 +772,19 @@ def _annulus_inertia(mass: float, outer_radius: float, inner_radius: float, widt
     return NodeInertia(mass, polar / 2.0 + mass * width**2 / 12.0, polar)
 
 
+def _massless_middle(r: _Reader, name: str, middle: NodeInertia, where: str) -> None:
+    """A flexible connecting structure whose own mass is left out needs mass and inertia at its middle node."""
+    if min(middle.mass, middle.diametral_inertia, middle.polar_inertia) > 0.0:
+        return
+    raise GearSetError(
+        where,
+        f"the {name}'s flexible connecting structure carries no mass (distributed_mass: false) and its middle node has "
+        f"mass {middle.mass:g} kg, inertias {middle.diametral_inertia:g}/{middle.polar_inertia:g} kg*m^2: the mass matrix "
+        "would be singular (allowed: distributed_mass: true, connecting_structure: rigid, or nodes.middle with "
+        "mass, diametral_inertia and polar_inertia > 0)",
+    )
+
+
 def _body(r: _Reader, name: str, side_radii: tuple[float, float], length: float, face_width: float) -> Body:
     """One member: connecting structure (Fig. 5) and the mass split between its nodes.
 
@@ -433,7 +801,8 @@ def _body(r: _Reader, name: str, side_radii: tuple[float, float], length: float,
     rigid_keyword = isinstance(cs_raw, str) and cs_raw.strip().lower() == "rigid"
     if isinstance(cs_raw, str) and not rigid_keyword:
         raise GearSetError(
-            r.at("connecting_structure"), f"{cs_raw!r} is not allowed: 'rigid' or a mapping with outer_diameter, inner_diameter"
+            r.at("connecting_structure"),
+            f"{_show(cs_raw)} is not allowed: 'rigid' or a mapping with outer_diameter, inner_diameter",
         )
     cs = _Reader({} if rigid_keyword else cs_raw, r.at("connecting_structure"), STRUCTURE_KEYS)
     rigid = rigid_keyword or cs.boolean("rigid", False)
@@ -467,18 +836,23 @@ def _body(r: _Reader, name: str, side_radii: tuple[float, float], length: float,
             outer, inner, length, material, rigid=rigid, distributed_mass=cs.boolean("distributed_mass", False)
         )
         side, middle = explicit["side"], explicit["middle"]
+        if not rigid and not structure.distributed_mass:
+            _massless_middle(r, name, middle, r.at("nodes.middle"))
         beam = structure.mass if structure.distributed_mass and not rigid else 0.0
         return Body(name, side, middle, structure, 2 * side.mass + middle.mass + beam)
     structure = ConnectingStructure(
         outer, inner, length, material, rigid=rigid, distributed_mass=cs.boolean("distributed_mass", True)
     )
+    if not rigid and not structure.distributed_mass:
+        _massless_middle(r, name, NodeInertia(0.0, 0.0, 0.0), cs.at("distributed_mass"))
     beam_mass = structure.mass if structure.distributed_mass else 0.0
     side_mass = (total - beam_mass) / 2.0
     if side_mass <= 0.0:
         raise GearSetError(
             r.at("connecting_structure"),
             f"its mass {beam_mass:.3g} kg (diameters {outer * 1e3:g}/{inner * 1e3:g} mm, length {length * 1e3:g} mm) "
-            f"is not less than the {name}'s mass {total:g} kg: shorten it, or give nodes: explicitly",
+            f"is not less than the {name}'s mass {total:g} kg (allowed: a connecting structure lighter than the {name}: "
+            "smaller outer_diameter, larger inner_diameter, or nodes: given explicitly)",
         )
     side = _annulus_inertia(side_mass, radii[0], radii[1], face_width)
     middle = NodeInertia(0.0, 0.0, 0.0)
@@ -500,13 +874,16 @@ def _mesh_stiffness(r: _Reader, key: str, n_planets: int) -> np.ndarray:
 
     def parse_and_check(value, where):
         v = parse_quantity(value, where, "stiffness")
-        _check_range(where, value, v, MESH_STIFFNESS["low"], MESH_STIFFNESS["high"], False, "N/m")
+        _check_range(where, value, v, MESH_STIFFNESS["low"], MESH_STIFFNESS["high"], False, "stiffness")
         return v
 
     def per_planet(value, where):
         if isinstance(value, list):
             if len(value) != n_planets:
-                raise GearSetError(where, f"has {len(value)} values but planets.count is {n_planets}")
+                raise GearSetError(
+                    where,
+                    f"has {len(value)} values but planets.count is {n_planets} (allowed: one value, or a list of {n_planets})",
+                )
             return [one(v, f"{where}[{i}]") for i, v in enumerate(value)]
         return [one(value, where)] * n_planets
 
@@ -521,17 +898,24 @@ def _harmonics(r: _Reader, key: str) -> tuple[Harmonic, ...]:
     raw = r.raw(key)
     field = r.at(key)
     if not isinstance(raw, list) or not raw:
-        raise GearSetError(field, f"{raw!r} is not a list of harmonics [{{amplitude: 0.405 um, phase: -0.769 rad}}, ...]")
+        raise GearSetError(field, f"{_show(raw)} is not a list of harmonics [{{amplitude: 0.405 um, phase: -0.769 rad}}, ...]")
+    if len(raw) > MAX_HARMONICS:
+        raise GearSetError(field, f"has {len(raw)} harmonics (allowed: 1 to {MAX_HARMONICS})")
     out = []
     for i, h in enumerate(raw):
         hr = _Reader(h, f"{field}[{i}]", {"amplitude": True, "phase": True})
         out.append(
             Harmonic(
-                hr.quantity("amplitude", "length", low=0.0, high=1e-3, low_inclusive=True),
-                hr.quantity("phase", "angle", low=-1e3, high=1e3),
+                hr.quantity("amplitude", "length", low=0.0, high=1e-3, low_inclusive=True, example="0.405 um"),
+                hr.quantity("phase", "angle", low=-1e3, high=1e3, example="-0.769 rad"),
             )
         )
     return tuple(out)
+
+
+#: an angle is assemblable when it is this close to a multiple of 360/(Z_s + Z_r), in multiples:
+#: angles written to 4 decimals of a degree pass for up to ~3000 teeth
+ASSEMBLY_TOLERANCE = 1e-4
 
 
 def _planet_angles(r: _Reader, z_sun: int, z_ring: int, pin_radius: float, planet_tip_radius: float) -> np.ndarray:
@@ -542,22 +926,27 @@ def _planet_angles(r: _Reader, z_sun: int, z_ring: int, pin_radius: float, plane
     else:
         raw = p.raw("angles")
         if not isinstance(raw, list):
-            raise GearSetError(p.at("angles"), f"{raw!r} is not a list of angles like ['0 deg', '90 deg', ...]")
+            raise GearSetError(p.at("angles"), f"{_show(raw)} is not a list of angles like ['0 deg', '90 deg', ...]")
         if len(raw) != n:
-            raise GearSetError(p.at("angles"), f"has {len(raw)} angles but count is {n}")
+            raise GearSetError(p.at("angles"), f"has {len(raw)} angles but count is {n} (allowed: {n} angles, one per planet)")
         angles = np.array([parse_quantity(a, f"{p.at('angles')}[{i}]", "angle") for i, a in enumerate(raw)])
     wrapped = np.mod(angles - angles[0], 2 * np.pi)
-    order = np.argsort(wrapped)
+    order = np.argsort(wrapped, kind="stable")
     # overlap: the centre distance between neighbouring planets must exceed a tip diameter
+    min_gap = 2 * np.degrees(np.arcsin(min(1.0, planet_tip_radius / pin_radius)))
     for a, b in zip(order, np.roll(order, -1), strict=True):
         if n < 2:
             break
-        gap = np.mod(wrapped[b] - wrapped[a], 2 * np.pi) if a != b else 2 * np.pi
+        a, b = sorted((int(a), int(b)))
+        gap = abs(np.mod(wrapped[b] - wrapped[a] + np.pi, 2 * np.pi) - np.pi)
         chord = 2 * pin_radius * np.sin(gap / 2)
         if gap < 1e-9:
-            raise GearSetError(p.at("angles"), f"planets {a + 1} and {b + 1} are at the same angle {np.degrees(angles[a]):g} deg")
+            raise GearSetError(
+                p.at("angles"),
+                f"planets {a + 1} and {b + 1} are at the same angle {np.degrees(angles[a]):g} deg "
+                f"(allowed: distinct angles, at least {min_gap:.2f} deg apart)",
+            )
         if chord < 2 * planet_tip_radius:
-            min_gap = 2 * np.degrees(np.arcsin(min(1.0, planet_tip_radius / pin_radius)))
             raise GearSetError(
                 p.at("angles"),
                 f"planets {a + 1} and {b + 1} overlap: {np.degrees(gap):.2f} deg apart, "
@@ -566,18 +955,71 @@ def _planet_angles(r: _Reader, z_sun: int, z_ring: int, pin_radius: float, plane
     if p.boolean("check_assembly", True) and n > 1:
         step = 2 * np.pi / (z_sun + z_ring)
         k = wrapped / step
-        bad = np.flatnonzero(np.abs(k - np.round(k)) > 1e-6)
+        bad = np.flatnonzero(np.abs(k - np.round(k)) > ASSEMBLY_TOLERANCE)
+        if bad.size and not p.has("angles"):
+            total = z_sun + z_ring
+            counts = [c for c in range(2, 65) if total % c == 0]
+            raise GearSetError(
+                p.at("count"),
+                f"{n} equally spaced planets cannot be assembled with {z_sun} sun and {z_ring} ring teeth: "
+                f"{z_sun} + {z_ring} = {total} is not a multiple of {n} (allowed: a count that divides {total}"
+                f"{' (' + ', '.join(map(str, counts)) + ')' if counts else ''}, planets.angles at multiples of "
+                f"{np.degrees(step):.4f} deg, or planets.check_assembly: false)",
+            )
         if bad.size:
             i = int(bad[0])
-            lo = np.degrees(angles[0] + np.floor(k[i]) * step)
-            hi = np.degrees(angles[0] + np.ceil(k[i]) * step)
+            # the two assemblable angles either side of the one written, in the same turn as it
+            lo = np.degrees(angles[i] + (np.floor(k[i]) - k[i]) * step)
+            hi = np.degrees(angles[i] + (np.ceil(k[i]) - k[i]) * step)
             raise GearSetError(
                 f"{p.at('angles')}[{i}]",
                 f"{np.degrees(angles[i]):g} deg cannot be assembled with {z_sun} sun and {z_ring} ring teeth: "
                 f"planet angles must be multiples of 360/({z_sun}+{z_ring}) = {np.degrees(step):.4f} deg from planet 1; "
-                f"nearest: {lo:.4f} deg or {hi:.4f} deg (or set planets.check_assembly: false)",
+                f"nearest: {lo:.10g} deg or {hi:.10g} deg (or set planets.check_assembly: false)",
             )
     return np.asarray(angles - angles[0], dtype=float)
+
+
+#: operating pressure angles a gear set can have
+PRESSURE_ANGLE_RANGE = (np.radians(5.0), np.radians(45.0))
+
+
+def _check_pin_radius(pin, pin_given, base, carrier, ring, geo, transverse_pressure) -> None:
+    """r_c cos φ_sp = r_s + r_p and r_c cos φ_rp = r_r - r_p need 5 deg < φ < 45 deg at both meshes."""
+    lo, hi = PRESSURE_ANGLE_RANGE
+    sums = {"sun-planet": base["sun"] + base["planet"], "ring-planet": base["ring"] - base["planet"]}
+    for what, b in sums.items():
+        c = b / pin
+        if np.cos(hi) < c < np.cos(lo):
+            continue
+        if c < 1:
+            angle = f"{np.degrees(np.arccos(c)):.1f} deg"
+        else:
+            names = "sun + planet" if what == "sun-planet" else "ring - planet"
+            angle = f"none (it is not more than the {b * 1e3:g} mm of the {names} base radii)"
+        if pin_given:
+            pin_lo = max(sums.values()) / np.cos(lo)
+            pin_hi = min(sums.values()) / np.cos(hi)
+            allowed = f"{pin_lo * 1e3:.2f} to {pin_hi * 1e3:.2f} mm" if pin_lo < pin_hi else "none: the base radii do not fit"
+            raise GearSetError(
+                carrier.at("pin_radius"),
+                f"{pin * 1e3:g} mm gives a {what} operating pressure angle of {angle} "
+                f"(allowed: a pin radius of {allowed}, i.e. 5 to 45 deg at both meshes)",
+            )
+        if what == "sun-planet":
+            raise GearSetError(
+                geo.path,
+                f"the transverse pressure angle {np.degrees(transverse_pressure):.1f} deg (from normal_pressure_angle and "
+                "helix_angle) is more than 45 deg (allowed: 5 to 45 deg)",
+            )
+        b_planet = base["planet"]
+        raise GearSetError(
+            ring.at("base_radius"),
+            f"{base['ring'] * 1e3:g} mm gives a ring-planet operating pressure angle of {angle} with the pin radius "
+            f"{pin * 1e3:.2f} mm derived from the sun and planet base radii (allowed: "
+            f"{(b_planet + pin * np.cos(hi)) * 1e3:.2f} to {(b_planet + pin * np.cos(lo)) * 1e3:.2f} mm, "
+            "or give carrier.pin_radius)",
+        )
 
 
 def _resolve(data: dict, source: str, digest: str) -> GearSet:
@@ -587,7 +1029,7 @@ def _resolve(data: dict, source: str, digest: str) -> GearSet:
         "tooth_geometry",
         {"normal_module": True, "helix_angle": True, "normal_pressure_angle": True, "sun_left_side_hand": False},
     )
-    module = geo.quantity("normal_module", "length", low=5e-5, high=0.1)
+    module = geo.quantity("normal_module", "length", low=5e-5, high=0.1, example="1.81 mm")
     helix = geo.quantity("helix_angle", "angle", low=0.0, high=np.radians(50), low_inclusive=True)
     pressure = geo.quantity("normal_pressure_angle", "angle", low=np.radians(5), high=np.radians(45))
     sun_hand = 1 if geo.choice("sun_left_side_hand", ("right", "left"), default="right") == "right" else -1
@@ -622,16 +1064,11 @@ def _resolve(data: dict, source: str, digest: str) -> GearSet:
                 f"{base[key] * 1e3:g} mm does not fit {reader.path}'s pitch radius {pitch[key] * 1e3:.2f} mm "
                 f"(allowed: {0.5 * pitch[key] * 1e3:.1f} to {1.05 * pitch[key] * 1e3:.1f} mm)",
             )
+    pin_given = carrier.has("pin_radius")
     pin = carrier.quantity("pin_radius", "length", default=(base["sun"] + base["planet"]) / np.cos(transverse_pressure), **LENGTH)
+    _check_pin_radius(pin, pin_given, base, carrier, ring, geo, transverse_pressure)
     cos_sp = (base["sun"] + base["planet"]) / pin
     cos_rp = (base["ring"] - base["planet"]) / pin
-    for what, c in (("sun-planet", cos_sp), ("ring-planet", cos_rp)):
-        if not np.cos(np.radians(45)) < c < np.cos(np.radians(5)):
-            raise GearSetError(
-                carrier.at("pin_radius"),
-                f"{pin * 1e3:g} mm gives a {what} operating pressure angle of "
-                f"{np.degrees(np.arccos(min(1, c))):.1f} deg from the base radii (allowed: 5 to 45 deg)",
-            )
     phi_sp, phi_rp = float(np.arccos(cos_sp)), float(np.arccos(cos_rp))
     planet_tip = pitch["planet"] + module
     angles = _planet_angles(top, z_s, z_r, pin, planet_tip)
@@ -645,6 +1082,13 @@ def _resolve(data: dict, source: str, digest: str) -> GearSet:
     for key, reader in (("sun", sun), ("planet", planet), ("ring", ring)):
         fw = reader.quantity("face_width", "length", **LENGTH)
         gp = reader.quantity("gap", "length", default=0.0, low=0.0, high=20.0, low_inclusive=True)
+        if half_planes is not None and abs(fw + gp - half_planes[1]) > 1e-9:
+            raise GearSetError(
+                reader.at("face_width"),
+                f"face_width + gap = {(fw + gp) * 1e3:g} mm differs from {half_planes[0]} + gap = "
+                f"{half_planes[1] * 1e3:g} mm (allowed: the same for every member, so that the left and right "
+                "mesh planes of all members coincide)",
+            )
         if key == "ring":
             outer = _Reader(
                 reader.raw("connecting_structure") if isinstance(reader.raw("connecting_structure"), dict) else {},
@@ -652,6 +1096,13 @@ def _resolve(data: dict, source: str, digest: str) -> GearSet:
                 STRUCTURE_KEYS,
             )
             side_radii = (outer.quantity("outer_diameter", "length", default=2.2 * pitch["ring"], **LENGTH) / 2, pitch["ring"])
+            if side_radii[0] <= pitch["ring"]:
+                raise GearSetError(
+                    outer.at("outer_diameter"),
+                    f"{2 * side_radii[0] * 1e3:g} mm is not larger than the ring's pitch diameter "
+                    f"{2 * pitch['ring'] * 1e3:.2f} mm "
+                    "(allowed: an outer diameter D_o outside the ring's teeth, Fig. 5)",
+                )
         else:
             inner = _Reader(
                 reader.raw("connecting_structure") if isinstance(reader.raw("connecting_structure"), dict) else {},
@@ -662,8 +1113,16 @@ def _resolve(data: dict, source: str, digest: str) -> GearSet:
                 pitch[key],
                 inner.quantity("inner_diameter", "length", default=0.0, low=0.0, high=20.0, low_inclusive=True) / 2,
             )
+            tip = 2 * (pitch[key] + module)
+            shaft = inner.quantity("outer_diameter", "length", default=0.0, **LENGTH)
+            if shaft > tip:
+                raise GearSetError(
+                    inner.at("outer_diameter"),
+                    f"{shaft * 1e3:g} mm is larger than the {key}'s tip diameter {tip * 1e3:.2f} mm "
+                    f"(allowed: up to {tip * 1e3:.2f} mm: the connecting structure lies inside the gear, Fig. 5)",
+                )
         bodies[key] = _body(reader, key, side_radii, fw + gp, fw)
-        if half_planes is None:
+        if half_planes is None:  # the sun's: every member's connecting structure has its length
             half_planes = (reader.at("face_width"), fw + gp)
         elif abs(bodies[key].connection.length - half_planes[1]) > 1e-9:
             raise GearSetError(
@@ -760,10 +1219,16 @@ def parse_damping(raw: Any, field: str = "damping") -> Damping:
     if model == "modal":
         ratio_raw = d.raw("modal_ratio")
         if isinstance(ratio_raw, bool) or not isinstance(ratio_raw, (int, float)) or not 0.0 < ratio_raw < 1.0:
-            raise GearSetError(d.at("modal_ratio"), f"{ratio_raw!r} is not allowed: a damping ratio between 0 and 1 (e.g. 0.02)")
+            raise GearSetError(
+                d.at("modal_ratio"), f"{_show(ratio_raw)} is not allowed: a damping ratio between 0 and 1 (e.g. 0.02)"
+            )
         return Damping("modal", modal_ratio=float(ratio_raw))
     eps = d.quantity("stiffness_coefficient", "time", default=0.0, low=0.0, high=1.0, low_inclusive=True)
     eta = d.quantity("mass_coefficient", "rate", default=0.0, low=0.0, high=1e6, low_inclusive=True)
     if eps == 0.0 and eta == 0.0:
-        raise GearSetError(field, "proportional damping needs stiffness_coefficient (ε) or mass_coefficient (η) > 0")
+        raise GearSetError(
+            field,
+            "proportional damping needs stiffness_coefficient (ε) or mass_coefficient (η) > 0 (given: both 0; "
+            "e.g. stiffness_coefficient: 1.35e-6 s)",
+        )
     return Damping("proportional", stiffness_coefficient=eps, mass_coefficient=eta)

@@ -436,7 +436,8 @@ def default_values(gearset_file: str = "") -> dict:
 def value_reject_reasons(cfg: NodeConfig, model: GearSetModel, member: str, rad_s: np.ndarray) -> np.ndarray:
     """Per value of one member [rad/s]: '' if usable, else the first reason that rejects it.
 
-    In order: nan, infinite, too_fast (above max_speed_rpm); for the held member
+    In order: nan, infinite, too_fast (above max_speed_rpm, or so fast that a derived
+    speed or the mesh frequency is not a finite float); for the held member
     held_member_moving (it would make a mesh frequency >= 1 Hz); for the others negative
     (member not reversible) and zero (mesh frequency below 1 Hz). Vectorised: the node
     calls it with one value, the replay with a whole recording.
@@ -452,8 +453,11 @@ def value_reject_reasons(cfg: NodeConfig, model: GearSetModel, member: str, rad_
             conditions = [nan, inf, fast, teeth * np.abs(v) / (2.0 * math.pi) >= ZERO_MESH_FREQUENCY_HZ]
             reasons = ["nan", "infinite", "too_fast", "held_member_moving"]
         else:
+            derived = model.speeds(member, v)  # as model.mesh_frequency_hz, computed once
+            f = np.asarray(mesh_frequency_hz(gs.sun_teeth, derived["sun"], derived["carrier"]))
+            fast = fast | ~np.isfinite(f) | ~np.logical_and.reduce([np.isfinite(s) for s in derived.values()])
             negative = (v < 0) & (member not in cfg.reversible_members)
-            zero = np.asarray(model.mesh_frequency_hz(member, v)) < ZERO_MESH_FREQUENCY_HZ
+            zero = f < ZERO_MESH_FREQUENCY_HZ
             conditions = [nan, inf, fast, negative, zero]
             reasons = ["nan", "infinite", "too_fast", "negative", "zero"]
     return np.select(conditions, reasons, default="")
@@ -509,8 +513,14 @@ class SpeedFusion:
         speeds = {m: float(s) for m, s in self.model.speeds(primary, values[primary]).items()}
         speeds.update(known)
         speeds[held] = 0.0
+        with np.errstate(over="ignore", invalid="ignore"):
+            f = float(mesh_frequency_hz(self.model.gearset.sun_teeth, speeds["sun"], speeds["carrier"]))
+        # each value passed on its own; two combined (within the tolerance) may still not
+        if not math.isfinite(f):
+            return Verdict(False, "too_fast")
+        if f < ZERO_MESH_FREQUENCY_HZ:
+            return Verdict(False, "zero")
         for m in own:
             self.latest[m] = (values[m], now_mono)
         measured = [m for m in MEMBERS if m in known or m in values]
-        f = float(mesh_frequency_hz(self.model.gearset.sun_teeth, speeds["sun"], speeds["carrier"]))
         return Verdict(True, "", speeds, measured, f)
