@@ -29,7 +29,8 @@ from .modal import ModalResult
 from .parameters import Damping, Excitation, GearSet
 
 #: points per period of the highest harmonic used to find the waveform's lobes, and the
-#: Newton steps that then refine each lobe (checked exact to ~1e-15 on random waveforms, test_forced)
+#: Newton steps (from the parabola vertex) that then refine each lobe (exact to rounding on
+#: random waveforms, test_forced)
 PEAK_SAMPLES_PER_HARMONIC = 8
 PEAK_NEWTON_STEPS = 4
 
@@ -168,10 +169,19 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
     n_s = PEAK_SAMPLES_PER_HARMONIC * n_h
     theta = 2 * np.pi * np.arange(n_s) / n_s
     half_step = np.pi / n_s
-    sampled = np.abs(re @ np.cos(np.outer(l, theta)) - im @ np.sin(np.outer(l, theta)))
+    signed = re @ np.cos(np.outer(l, theta)) - im @ np.sin(np.outer(l, theta))
+    sampled = np.abs(signed)
     rows = np.arange(sampled.shape[0])
     best = np.argmax(sampled, axis=1)
-    peak = np.maximum(_refine(re, im, theta[best][:, None], half_step)[:, 0], sampled[rows, best])
+
+    def vertex(r, i):
+        """Newton's start: the vertex of the parabola through sample i and its neighbours."""
+        y0, y1, y2 = signed[r, i - 1], signed[r, i], signed[r, (i + 1) % n_s]
+        bend = y0 - 2.0 * y1 + y2
+        shift = np.clip(np.divide(0.5 * (y0 - y2), bend, out=np.zeros_like(bend), where=bend != 0), -0.5, 0.5)
+        return theta[i] + shift * (2.0 * half_step)
+
+    peak = np.maximum(_refine(re, im, vertex(rows, best)[:, None], half_step)[:, 0], sampled[rows, best])
     # a lobe whose sample is lower than the peak by more than its curvature allows cannot win
     curvature = (l**2 * np.abs(p)).sum(1)
     local = (sampled >= np.roll(sampled, 1, axis=1)) & (sampled >= np.roll(sampled, -1, axis=1))
@@ -182,7 +192,7 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
         n_c = min(2 * n_h, n_s)
         scores = np.where(contender[doubt], sampled[doubt], -1.0)
         candidates = np.argpartition(scores, n_s - n_c, axis=1)[:, n_s - n_c :]
-        refined = _refine(re[doubt], im[doubt], theta[candidates], half_step)
+        refined = _refine(re[doubt], im[doubt], vertex(doubt[:, None], candidates), half_step)
         refined = np.where(np.take_along_axis(scores, candidates, 1) >= 0, refined, 0.0)
         peak[doubt] = np.maximum(peak[doubt], refined.max(axis=1))
     return peak.reshape(n_f, n_k)
