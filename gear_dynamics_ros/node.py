@@ -939,7 +939,11 @@ class GearDynamicsNode(Node):
     def _say(self, level: str, text: str) -> None:
         """Log, also once the context is shut down (then rosout is gone: plain stderr)."""
         if self.context.ok():
-            getattr(self.get_logger(), level)(text)
+            # (rclpy ties a severity to each logging call site: one call per severity)
+            if level == "error":
+                self.get_logger().error(text)
+            else:
+                self.get_logger().info(text)
         else:
             print(f"[{level.upper()}] [{self.get_name()}]: {text}", file=sys.stderr, flush=True)
 

@@ -165,7 +165,7 @@ def _shm_in_use() -> set[str]:
 
 def _fastdds_files() -> set[str]:
     try:
-        return {p.name for p in SHM.iterdir() if "fastdds" in p.name}
+        return {p.name for p in SHM.iterdir() if "fastdds" in p.name or "fastrtps" in p.name}  # Kilted, Jazzy
     except OSError:
         return set()
 
