@@ -23,6 +23,7 @@ gear_dynamics:
     sun_joint: "sun_joint"           # joint names in the JointState ("" = not in it)
     ring_joint: "ring_joint"
     carrier_joint: "carrier_joint"
+    speed_queue_depth: 1000          # samples that wait while the node is busy (1 s at 1 kHz)
     speed_qos_reliability: "reliable"  # "reliable" | "best_effort" (best_effort also hears
                                        # sensor-data publishers)
 

@@ -100,6 +100,13 @@ def parameter_specs(stagger_default: float, damping_defaults: dict) -> list[Para
             constraints="reliable | best_effort",
         ),
         P(
+            "speed_queue_depth",
+            1000,
+            "Depth of the speed subscriptions' queue: samples that arrive while the node is busy wait here (1 s at 1 kHz).",
+            read_only=True,
+            constraints="1 to 100000",
+        ),
+        P(
             "speed_consistency_tolerance",
             0.02,
             "Relative tolerance of Willis' relation when two non-held members are measured [-].",
@@ -212,6 +219,7 @@ class NodeConfig:
     speed_units: str
     joint_state_units: str
     speed_qos_reliability: str
+    speed_queue_depth: int
     speed_consistency_tolerance: float
     stale_timeout_s: float
     reversible_members: tuple
@@ -299,6 +307,9 @@ def validate_config(values: dict) -> NodeConfig:
     v["speed_units"] = UNITS[_choice("speed_units", v["speed_units"], tuple(UNITS.values()))]
     v["joint_state_units"] = UNITS[_choice("joint_state_units", v["joint_state_units"], tuple(UNITS.values()))]
     v["speed_qos_reliability"] = _choice("speed_qos_reliability", v["speed_qos_reliability"], RELIABILITIES)
+    if not 1 <= int(v["speed_queue_depth"]) <= 100000:
+        raise ValueError(f"speed_queue_depth: {v['speed_queue_depth']} is out of range (allowed: 1 to 100000)")
+    v["speed_queue_depth"] = int(v["speed_queue_depth"])
     v["speed_consistency_tolerance"] = _finite("speed_consistency_tolerance", v["speed_consistency_tolerance"], low=0.0, high=1.0)
     v["stale_timeout_s"] = _finite("stale_timeout_s", v["stale_timeout_s"], low=0.0, high=3600.0)
     reversible = []

@@ -198,11 +198,11 @@ QOS_DIAGNOSTICS = QoSProfile(
 )
 
 
-def speed_qos(reliability: str) -> QoSProfile:
-    """Speed inputs: depth 1000 (5 s at 200 Hz) so that a burst waits rather than being dropped."""
+def speed_qos(reliability: str, depth: int = 1000) -> QoSProfile:
+    """Speed inputs: a deep queue (parameter speed_queue_depth) so that a burst waits rather than being dropped."""
     return QoSProfile(
         history=QoSHistoryPolicy.KEEP_LAST,
-        depth=1000,
+        depth=depth,
         reliability=QoSReliabilityPolicy.RELIABLE if reliability == "reliable" else QoSReliabilityPolicy.BEST_EFFORT,
         durability=QoSDurabilityPolicy.VOLATILE,
     )
@@ -550,7 +550,7 @@ class GearDynamicsNode(Node):
             id(self._pub_diag): QOS_DIAGNOSTICS,
         }
         self._subs = []
-        qos = self._speed_qos = speed_qos(self.config.speed_qos_reliability)
+        qos = self._speed_qos = speed_qos(self.config.speed_qos_reliability, self.config.speed_queue_depth)
         for member in MEMBERS:
             topic = self.config.speed_topic(member)
             if topic:

@@ -1350,11 +1350,17 @@ class RerunRecorder:
     )
     OPTIONAL_FIELDS = ("mode_index", "mode_type", "predicted_mesh")
 
-    def __init__(self, stream: RerunStream):
+    def __init__(self, stream: RerunStream, max_rate_hz: float = 100.0):
         self.stream = stream
         self.statuses = 0
         self.ignored = 0
         self.malformed = 0
+        self.decimated = 0
+        #: statuses closer than this in time to the last one sent are not sent (a level
+        #: change always is): the viewer shows at most max_rate_hz points per second, so a
+        #: 1 kHz rig costs a tenth of the CPU, memory and disk; the MCAP keeps every one
+        self.min_interval_ns = round(1e9 / max_rate_hz) if max_rate_hz > 0 else 0
+        self._last_sent: tuple[int, int] | None = None
         self._warned = False
 
     @staticmethod
@@ -1386,6 +1392,12 @@ class RerunRecorder:
                 log.warning("rerun recorder: malformed %s on %s (%s); skipped", msg_type, topic, exc)
             return False
         self.statuses += 1
+        if self._last_sent is not None:  # compared in integer nanoseconds (epoch stamps)
+            last_ns, last_level = self._last_sent
+            if status["level"] == last_level and 0 <= int(stamp_ns) - last_ns < self.min_interval_ns:
+                self.decimated += 1
+                return False
+        self._last_sent = (int(stamp_ns), status["level"])
         return self.stream.log_status(t, speeds, status)
 
     def on_model(self, model, response, monitor) -> bool:
@@ -1416,7 +1428,9 @@ def create_recorder(node) -> RerunRecorder | None:
         path = str(candidate)
     logger = node.get_logger()
     try:
-        stream = RerunStream(mode, path=path, url=url)
+        # no footer index in a live recording: rerun keeps it in memory for the whole run
+        # (measured: +5 MB/min at 1 kHz); readers do not need it
+        stream = RerunStream(mode, path=path, url=url, rrd_footer=False)
     except ValueError as exc:
         logger.error(f"rerun_mode {mode!r}: {exc}; not streaming to rerun")
         return None

@@ -664,3 +664,24 @@ def test_importing_the_module_needs_neither_rclpy_nor_rerun():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_recorder_sends_at_most_max_rate_but_every_level_change(tmp_path):
+    """1 kHz statuses reach the viewer at <= 100 per second; a level change always does."""
+
+    class Status:  # duck-typed ResonanceStatus
+        def __init__(self, level):
+            self.mesh_frequency_hz, self.margin_percent, self.level = 1000.0, 5.0, level
+            self.predicted_mesh_force_n, self.mode_frequency_hz, self.harmonic = 10.0, 1100.0, 1
+            self.sun_speed_rad_s = self.ring_speed_rad_s = self.carrier_speed_rad_s = 1.0
+
+    recorder = RerunRecorder(RerunStream("off", path=None), max_rate_hz=100.0)
+    change_sent = None
+    for i in range(1000):  # 1 kHz; the level changes at sample 500
+        recorder.on_message("/s", RESONANCE_STATUS_TYPE, Status(0 if i < 500 else 1), 1_700_000_000_000_000_000 + 1_000_000 * i)
+        if i == 500:
+            change_sent = recorder._last_sent[0] == 1_700_000_000_000_000_000 + 1_000_000 * i
+    sent = recorder.statuses - recorder.decimated
+    assert recorder.statuses == 1000
+    assert 99 <= sent <= 101  # one per 10 ms, plus the level change
+    assert change_sent
