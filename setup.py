@@ -49,6 +49,7 @@ setup(
         "rosbags",
         "Pint",
         "tqdm",
+        "threadpoolctl",
     ],
     extras_require={
         "test": ["pytest", "hypothesis"],

@@ -25,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from gear_dynamics_ros.blas import prefer_single_thread  # noqa: E402
 from gear_dynamics_ros.gearset import load_gearset  # noqa: E402
 from gear_dynamics_ros.model import GearSetModel  # noqa: E402
 from gear_dynamics_ros.parameters import Harmonic  # noqa: E402
@@ -98,6 +99,10 @@ def main() -> int:
         model.run_modal()
         return model.run_forced_responses(grid, list(STAGGERS), supports=False)
 
+    # first with BLAS as a library user gets it by default, then as the programs run it
+    # (gear_dynamics_ros/blas.py); every other figure is taken the programs' way
+    t_whole_default, _ = timed(whole, args.repeat)
+    blas = prefer_single_thread()
     t_whole, responses = timed(whole, args.repeat)
     model = GearSetModel(gs)
     model.run_modal()
@@ -117,6 +122,8 @@ def main() -> int:
         meshes=len(model.assembly.meshes),
         dof=gs.dof,
         whole_analysis_s=t_whole,
+        whole_analysis_default_blas_threads_s=t_whole_default,
+        blas=blas,
         modal_s=t_modal,
         sweep_one_stagger_s=t_sweep,
         direct_solve_s_extrapolated=t_direct,
@@ -128,7 +135,8 @@ def main() -> int:
         f"paper example: {gs.dof} DOF, {len(model.assembly.meshes)} meshes, "
         f"{gs.excitation.harmonics} harmonics, {args.points} points"
     )
-    print(f"  whole analysis (assembly + eigen + 3 staggers): {t_whole * 1e3:8.1f} ms   (target < 250 ms)")
+    print(f"  whole analysis (assembly + eigen + 3 staggers): {t_whole * 1e3:8.1f} ms   (target < 250 ms; {blas})")
+    print(f"    the same, library-default BLAS threads:      {t_whole_default * 1e3:8.1f} ms")
     print(f"  eigen-solution alone:                          {t_modal * 1e3:8.1f} ms")
     print(f"  sweep, one stagger, modal summation:           {t_sweep * 1e3:8.1f} ms")
     print(f"  sweep, one stagger, direct solve:              {t_direct * 1e3:8.1f} ms  ({sub.size} points timed, scaled)")

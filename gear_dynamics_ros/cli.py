@@ -227,10 +227,12 @@ def cmd_campbell(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .blas import prefer_single_thread
     from .gearset import GearSetError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    prefer_single_thread()
     commands = {"modes": cmd_modes, "response": cmd_response, "campbell": cmd_campbell}
     try:
         if args.command == "replay":

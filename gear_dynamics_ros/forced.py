@@ -109,14 +109,17 @@ def modal_forcing(modal: ModalResult, excitation: Excitation | None = None) -> M
 def modal_receptance(omega_modes: np.ndarray, zeta: np.ndarray, omega: np.ndarray, harmonics: int) -> np.ndarray:
     """1 / (ω_λ² - l²ω² + j 2 l ζ_λ ω_λ ω), shape (F, L, modes) (Eq. 21b).
 
-    In real arithmetic, (a - jb) / (a² + b²): about twice as fast as a complex division."""
+    In real arithmetic, (a - jb) / (a² + b²), in place: about twice as fast as a complex
+    division (the sweep's largest array: every point, harmonic and mode)."""
     lw = (omega[:, None] * np.arange(1, harmonics + 1)[None, :])[:, :, None]  # (F, L, 1)
-    re = omega_modes**2 - lw**2
-    im = (2.0 * zeta * omega_modes) * lw
-    scale = 1.0 / (re * re + im * im)
+    re = omega_modes**2 - lw * lw
+    minus_im = (-2.0 * zeta * omega_modes) * lw
+    scale = re * re
+    scale += np.square(minus_im)
+    np.reciprocal(scale, out=scale)
     out = np.empty(re.shape, dtype=complex)
-    out.real = re * scale
-    out.imag = -im * scale
+    np.multiply(re, scale, out=out.real)
+    np.multiply(minus_im, scale, out=out.imag)
     return out
 
 
@@ -182,15 +185,19 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
         return theta[i] + shift * (2.0 * half_step)
 
     peak = np.maximum(_refine(re, im, vertex(rows, best)[:, None], half_step)[:, 0], sampled[rows, best])
-    # a lobe whose sample is lower than the peak by more than its curvature allows cannot win
+    # a lobe whose sample is lower than the peak by more than its curvature allows cannot
+    # win: only rows with such a sample away from the best one (and its two neighbours,
+    # which belong to the best lobe) need their other local maxima refined
     curvature = (l**2 * np.abs(p)).sum(1)
-    local = (sampled >= np.roll(sampled, 1, axis=1)) & (sampled >= np.roll(sampled, -1, axis=1))
-    local[rows, best] = False
-    contender = local & (sampled >= (peak - 1.01 * curvature * half_step**2 / 2)[:, None])
-    doubt = np.flatnonzero(contender.any(axis=1))
+    high = sampled >= (peak - 1.01 * curvature * half_step**2 / 2)[:, None]
+    for offset in (-1, 0, 1):
+        high[rows, (best + offset) % n_s] = False
+    doubt = np.flatnonzero(high.any(axis=1))
     if doubt.size:
+        s_d = sampled[doubt]
+        local = high[doubt] & (s_d >= np.roll(s_d, 1, axis=1)) & (s_d >= np.roll(s_d, -1, axis=1))
         n_c = min(2 * n_h, n_s)
-        scores = np.where(contender[doubt], sampled[doubt], -1.0)
+        scores = np.where(local, s_d, -1.0)
         candidates = np.argpartition(scores, n_s - n_c, axis=1)[:, n_s - n_c :]
         refined = _refine(re[doubt], im[doubt], vertex(doubt[:, None], candidates), half_step)
         refined = np.where(np.take_along_axis(scores, candidates, 1) >= 0, refined, 0.0)
@@ -198,36 +205,54 @@ def waveform_peak(harmonics: np.ndarray) -> np.ndarray:
     return peak.reshape(n_f, n_k)
 
 
-def time_shift_invariant(harmonics: np.ndarray) -> np.ndarray:
-    """Per waveform, P_l (P_1* / |P_1|)^l: equal for two waveforms that differ only by a
-    shift in time (P_l -> P_l e^{j l τ}), so their peaks are equal. (F, L, k) -> same."""
-    p1 = harmonics[:, :1]
-    unit = np.divide(np.conj(p1), np.abs(p1), out=np.zeros_like(p1), where=np.abs(p1) > 0)
-    return harmonics * unit ** np.arange(1, harmonics.shape[1] + 1)[None, :, None]
-
-
-def grouped_waveform_peak(harmonics: np.ndarray, groups: list[np.ndarray], rtol: float = 1e-8) -> np.ndarray:
+def grouped_waveform_peak(
+    harmonics: np.ndarray,
+    groups: list[np.ndarray],
+    lead_groups: list[np.ndarray] | None = None,
+    rtol: float = 1e-8,
+) -> np.ndarray:
     """waveform_peak, computing once per group of time-shifted copies.
 
     ``groups`` lists meshes that are often copies of each other (the same mesh type and
     side of every planet: with equally spaced planets each is its neighbour's waveform one
-    planet-passing later). Where, at a frequency, a member's time-shift invariant equals the
-    first member's within ``rtol`` (of the waveform's size), its peak is the first member's;
-    everywhere else it is computed. Unequal spacing simply computes everything.
+    planet-passing later). A member is a copy of the group's first member (its lead),
+    shifted in time by τ, where P_l = P_lead,l e^{j l τ} for every harmonic l; τ is read
+    where the lead's first harmonic is largest and the relation is then checked at every
+    frequency to ``rtol`` of the waveform's size. Where it holds, the member's peak is the
+    lead's; everywhere else it is computed, so unequal spacing simply computes everything.
+    ``lead_groups`` (positions in ``groups``) groups the leads the same way (the left and
+    right side of one mesh type: copies for γ_stg = 0 and π).
+    The leads, and then all the waveforms that are not copies, go through waveform_peak in
+    one call each: one call on many waveforms costs far less than many calls on few.
     """
-    n_f, _, n_k = harmonics.shape
+    n_f, n_h, n_k = harmonics.shape
     peak = np.empty((n_f, n_k))
-    invariant = time_shift_invariant(harmonics)
-    for members in groups:
-        lead = members[0]
-        peak[:, lead] = waveform_peak(harmonics[:, :, lead : lead + 1])[:, 0]
-        scale = np.abs(harmonics[:, :, lead]).sum(axis=1)
-        for k in members[1:]:
-            same = np.abs(invariant[:, :, k] - invariant[:, :, lead]).sum(axis=1) <= rtol * scale
-            peak[same, k] = peak[same, lead]
-            if not same.all():
-                rest = np.flatnonzero(~same)
-                peak[rest, k] = waveform_peak(harmonics[rest][:, :, k : k + 1])[:, 0]
+    leads = np.array([members[0] for members in groups], dtype=int)
+    lead_harmonics = harmonics[:, :, leads]
+    if lead_groups:
+        peak[:, leads] = grouped_waveform_peak(lead_harmonics, lead_groups, rtol=rtol)
+    else:
+        peak[:, leads] = waveform_peak(lead_harmonics)
+    members_of = [np.asarray(members[1:], dtype=int) for members in groups]
+    followers = np.concatenate(members_of) if members_of else np.zeros(0, dtype=int)
+    if not followers.size:
+        return peak
+    their_lead = np.concatenate([np.full(m.size, members[0]) for m, members in zip(members_of, groups, strict=True)])
+    lead = harmonics[:, :, their_lead]  # (F, L, followers)
+    follower = harmonics[:, :, followers]
+    # e^{j τ} per follower, read where its lead is largest (a zero lead: any τ will do)
+    at = np.argmax(np.abs(lead[:, 0]), axis=0)
+    column = np.arange(followers.size)
+    ratio = follower[at, 0, column] * np.conj(lead[at, 0, column])
+    unit = np.divide(ratio, np.abs(ratio), out=np.ones_like(ratio), where=np.abs(ratio) > 0)
+    shift = unit[None, :] ** np.arange(1, n_h + 1)[:, None]  # (L, followers): e^{j l τ}
+    scale = np.abs(lead).sum(axis=1)  # (F, followers)
+    differs = np.abs(follower - lead * shift).sum(axis=1) > rtol * scale
+    peak[:, followers] = peak[:, their_lead]
+    f_idx, j_idx = np.nonzero(differs)
+    if f_idx.size:
+        k_idx = followers[j_idx]
+        peak[f_idx, k_idx] = waveform_peak(harmonics[f_idx, :, k_idx][:, :, None])[:, 0]
     return peak
 
 
@@ -338,7 +363,7 @@ def forced_responses(
     excitations: list[Excitation],
     damping: Damping | None = None,
     max_mode_frequency_hz: float | None = None,
-    chunk: int = 4096,
+    chunk: int = 1024,
     supports: bool = True,
 ) -> list[ForcedResponse]:
     """Several excitations (e.g. stagger cases) over one grid, sharing the receptances.
@@ -365,27 +390,36 @@ def forced_responses(
     groups = [np.array([i for i, m in enumerate(a.meshes) if (m.kind, m.side) == key]) for key in kinds]
     # outputs per modal coordinate: mesh deflections g_k·Q_λ, then support-spring forces
     outputs = np.vstack([a.mesh_gradients @ modal.modes[:, sel], support_k[:, None] * modal.modes[support_dofs][:, sel]])
-    cases = []
-    for ex in excitations:
-        forcing = modal_forcing(modal, ex)
-        # B[l] = diag(Q_λᵀ F_l) outputsᵀ: the frequency-independent factor of Eq. (21a)
-        cases.append((ex, forcing, forcing.modal_force[:, sel, None] * outputs.T[None, :, :]))
-    results = [
-        (
-            np.empty((freqs.size, n_h, n_mesh), dtype=complex),
-            np.empty((freqs.size, n_mesh)),
-            np.empty((freqs.size, n_h, support_dofs.size), dtype=complex),
-        )
-        for _ in excitations
+    n_out = outputs.shape[0]
+    forcings = [modal_forcing(modal, ex) for ex in excitations]
+    # B[l] = diag(Q_λᵀ F_l) outputsᵀ, the frequency-independent factor of Eq. (21a), for
+    # every excitation side by side: one matrix product per harmonic serves all of them
+    b = np.concatenate([f.modal_force[:, sel, None] * outputs.T[None, :, :] for f in forcings], axis=2)
+    stiffness = np.array([f.stiffness for f in forcings])  # (cases, meshes)
+    te = np.array([f.te_sign * f.te for f in forcings])  # (cases, L, meshes)
+    n_cases = len(excitations)
+    # the same mesh type and side of every planet, within each excitation (grouped peaks);
+    # the left and right groups of one mesh type, as groups of their leads
+    all_groups = [members + c * n_mesh for c in range(n_cases) for members in groups]
+    lead_groups = [
+        np.array([c * len(kinds) + i for i, key in enumerate(kinds) if key[0] == kind])
+        for c in range(n_cases)
+        for kind in sorted({key[0] for key in kinds})
     ]
+    harm = np.empty((n_cases, freqs.size, n_h, n_mesh), dtype=complex)
+    peak = np.empty((n_cases, freqs.size, n_mesh))
+    support = np.empty((n_cases, freqs.size, n_h, support_dofs.size), dtype=complex)
     for start in range(0, freqs.size, chunk):
         part = slice(start, start + chunk)
         h = modal_receptance(w, zeta, 2 * np.pi * freqs[part], n_h)  # (F, L, modes)
-        for (_, forcing, b), (harm, peak, support) in zip(cases, results, strict=True):
-            out = np.stack([h[:, l] @ b[l] for l in range(n_h)], axis=1)  # (F, L, outputs)
-            harm[part] = forcing.stiffness * (out[..., :n_mesh] - forcing.te_sign * forcing.te[None])
-            peak[part] = grouped_waveform_peak(harm[part], groups)
-            support[part] = out[..., n_mesh:]
+        out = np.stack([h[:, l] @ b[l] for l in range(n_h)], axis=1).reshape(-1, n_h, n_cases, n_out)
+        out = np.moveaxis(out, 2, 0)  # (cases, F, L, outputs)
+        mesh = stiffness[:, None, None, :] * (out[..., :n_mesh] - te[:, None])  # Eq. (22)
+        harm[:, part] = mesh
+        side_by_side = np.moveaxis(mesh, 0, 2).reshape(-1, n_h, n_cases * n_mesh)
+        peaks = grouped_waveform_peak(side_by_side, all_groups, lead_groups).reshape(-1, n_cases, n_mesh)
+        peak[:, part] = np.moveaxis(peaks, 1, 0)
+        support[:, part] = out[..., n_mesh:]
     return [
         ForcedResponse(
             gearset=gs,
@@ -399,7 +433,7 @@ def forced_responses(
             damping=damp,
             modes_used=int(sel.size),
         )
-        for (ex, _, _), (harm, peak, support) in zip(cases, results, strict=True)
+        for ex, harm, peak, support in zip(excitations, harm, peak, support, strict=True)
     ]
 
 

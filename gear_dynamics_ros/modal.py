@@ -326,41 +326,58 @@ def classify(assembly, omega, modes, rigid, energy) -> list[ModeGroup]:
     group_energy = np.zeros((len(group_names), modes.shape[1]))
     np.add.at(group_energy, group_index, energy)
 
-    groups: list[ModeGroup] = []
+    # repeated frequencies: runs of elastic modes within REPEAT_TOLERANCE of the run's first
+    starts = []
     i = 0
     while i < len(elastic):
+        starts.append(i)
         j = i + 1
         while j < len(elastic) and omega[elastic[j]] - omega[elastic[i]] <= REPEAT_TOLERANCE * omega[elastic[i]]:
             j += 1
-        sel = elastic[i:j]
-        power = k_power[:, sel].mean(axis=1)
-        k = int(np.argmax(power))
-        present = tuple(int(x) for x in np.flatnonzero(power >= 0.1))
-        sym = float(np.mean(symmetry[sel]))
-        sides = "unison" if sym > 0.9 else "opposite" if sym < -0.9 else "mixed"
-        motion = motions[:, sel].mean(axis=1)
-        mode_type = _mode_type(k, planet_motion[:, sel].mean(axis=1))
-        if len(sel) > (2 if k == 1 else 1):
+        i = j
+    if not starts:
+        return []
+    counts = np.diff(starts + [len(elastic)])
+
+    def group_mean(values: np.ndarray) -> np.ndarray:
+        """Mean over each group's modes, (..., modes) -> (..., groups), in one reduction."""
+        return np.add.reduceat(values[..., elastic], starts, axis=-1) / counts
+
+    power = group_mean(k_power)  # (K, groups)
+    sym = group_mean(symmetry)
+    motion = group_mean(motions)
+    planet = group_mean(planet_motion)
+    member_mean = {m: group_mean(v).tolist() for m, v in members.items()}
+    group_energy_mean = group_mean(group_energy).T.tolist()  # (groups, energy groups)
+    element_mean = group_mean(energy).T.tolist()  # (groups, elements)
+    frequency_hz = group_mean(omega) / (2 * np.pi)
+
+    groups: list[ModeGroup] = []
+    for g, (first, count) in enumerate(zip(starts, counts, strict=True)):
+        k = int(np.argmax(power[:, g]))
+        present = tuple(int(x) for x in np.flatnonzero(power[:, g] >= 0.1))
+        sides = "unison" if sym[g] > 0.9 else "opposite" if sym[g] < -0.9 else "mixed"
+        mode_type = _mode_type(k, planet[:, g])
+        if count > (2 if k == 1 else 1):
             # more modes than the symmetry of k explains: planets vibrating on their own,
             # every phase pattern at one frequency (Lin & Parker's planet modes, N-3 of
             # them for 2 <= k <= N-2, or all N when the central members do not take part)
             mode_type = "planet"
         groups.append(
             ModeGroup(
-                number=len(groups) + 1,
-                first_mode=int(sel[0]),
-                frequency_hz=float(omega[sel].mean() / (2 * np.pi)),
-                multiplicity=len(sel),
+                number=g + 1,
+                first_mode=int(elastic[first]),
+                frequency_hz=float(frequency_hz[g]),
+                multiplicity=int(count),
                 type=mode_type,
                 wavenumber=k,
                 wavenumbers=present,
                 sides=sides,
-                dominant_motion=MOTIONS[int(np.argmax(motion))],
-                motion_shares={m: float(v) for m, v in zip(MOTIONS, motion, strict=True)},
-                member_shares={m: float(v[sel].mean()) for m, v in members.items()},
-                energy_shares={g: float(group_energy[gi, sel].mean()) for gi, g in enumerate(group_names)},
-                element_shares={name: float(energy[ei, sel].mean()) for ei, name in enumerate(names)},
+                dominant_motion=MOTIONS[int(np.argmax(motion[:, g]))],
+                motion_shares=dict(zip(MOTIONS, motion[:, g].tolist(), strict=True)),
+                member_shares={m: v[g] for m, v in member_mean.items()},
+                energy_shares=dict(zip(group_names, group_energy_mean[g], strict=True)),
+                element_shares=dict(zip(names, element_mean[g], strict=True)),
             )
         )
-        i = j
     return groups

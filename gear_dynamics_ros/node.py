@@ -149,6 +149,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from . import ros_compat
+from .blas import prefer_single_thread
 from .gearset import GearSetError
 from .kinematics import MEMBERS, UNIT_TO_RAD_S
 from .live import (
@@ -978,8 +979,10 @@ def main(args: list[str] | None = None) -> int:
     restore = ros_compat.install_stop_handlers(stop.append) if own_handlers else (lambda: None)
     node = None
     executor = None
+    blas = prefer_single_thread()  # gear_dynamics_ros/blas.py: small matrices, 2-core rig PCs
     try:
         node = GearDynamicsNode(start=False)
+        node.get_logger().debug(blas)
         if node.startup_error:
             node.get_logger().fatal(f"cannot start: {node.startup_error}")
             return EXIT_BAD_CONFIG

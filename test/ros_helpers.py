@@ -11,7 +11,8 @@ run as ``ros2 run`` would run them, and the peer is a real rclpy node in the tes
   appeared during the tests and that no live process holds (a SIGKILLed process leaves
   them behind); files that were there before, or are in use, are never touched.
 - :class:`RosPeer`: an rclpy node with its own context and executor, and spin-until helpers
-  that always have a deadline.
+  that always have a deadline; :func:`isolated_peer` gives one on the test process's own
+  domain, with the isolation variables set and the shared-memory leftovers removed after.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import os
 import signal
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
@@ -260,3 +262,34 @@ class RosPeer:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+ISOLATION_VARIABLES = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_LOG_DIR", "ROS_HOME")
+
+
+@contextmanager
+def isolated_peer(tmp: Path, name: str, after: Callable[[], None] | None = None) -> Iterator[RosPeer]:
+    """A RosPeer on this test process's domain, with the isolation variables set in this process.
+
+    On exit the peer is closed, the environment restored and the Fast DDS files that appeared
+    meanwhile (and that nothing holds) removed; ``after`` runs last (extra clean-up).
+    """
+    import pytest
+
+    domain = pick_domain_id()
+    env = ros_env(domain, tmp)
+    mp = pytest.MonkeyPatch()
+    for key in ISOLATION_VARIABLES:
+        mp.setenv(key, env[key])
+    mp.delenv("ROS_STATIC_PEERS", raising=False)
+    janitor = ShmJanitor()
+    peer = RosPeer(f"{name}_{os.getpid()}")
+    peer.domain = domain
+    try:
+        yield peer
+    finally:
+        peer.close()
+        mp.undo()
+        janitor.clean()
+        if after is not None:
+            after()

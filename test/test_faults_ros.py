@@ -57,11 +57,10 @@ from ros_helpers import (  # noqa: E402
     SHM,
     Program,
     RosPeer,
-    ShmJanitor,
     _fastdds_files,
     _shm_base,
     executable,
-    pick_domain_id,
+    isolated_peer,
     ros_env,
     write_params,
 )
@@ -194,23 +193,8 @@ def remove_orphaned_shm() -> None:
 @pytest.fixture(scope="module")
 def ros(tmp_path_factory):
     """The in-test rclpy peer, on this test process's domain; Fast DDS leftovers removed at the end."""
-    tmp = tmp_path_factory.mktemp("ros_peer")
-    domain = pick_domain_id()
-    env = ros_env(domain, tmp)
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_LOG_DIR", "ROS_HOME"):
-        mp.setenv(key, env[key])
-    mp.delenv("ROS_STATIC_PEERS", raising=False)
-    janitor = ShmJanitor()
-    peer = RosPeer(f"gear_dynamics_fault_peer_{os.getpid()}")
-    peer.domain = domain
-    try:
+    with isolated_peer(tmp_path_factory.mktemp("ros_peer"), "gear_dynamics_fault_peer", after=remove_orphaned_shm) as peer:
         yield peer
-    finally:
-        peer.close()
-        mp.undo()
-        janitor.clean()
-        remove_orphaned_shm()
 
 
 @pytest.fixture

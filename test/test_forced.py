@@ -158,6 +158,29 @@ def test_floating_sun_changes_half_stagger_curve_far_more_below_5khz(example):
     assert change[np.pi] > 2.0 * change[0.0], change
 
 
+def test_peaks_are_computed_once_per_distinct_waveform(monkeypatch):
+    """Equal spacing, three staggers: one waveform per mesh type for γ_stg = 0 and π (left =
+    right, and every planet a time-shifted copy), one per mesh type and side for π/2; the
+    results equal the peaks computed mesh by mesh."""
+    import gear_dynamics_ros.forced as forced
+
+    model = model_from({})
+    grid = np.linspace(200.0, 10000.0, 300)
+    computed = []
+    original = forced.waveform_peak
+
+    def counting(harmonics):
+        computed.append(harmonics.shape[0] * harmonics.shape[2])
+        return original(harmonics)
+
+    monkeypatch.setattr(forced, "waveform_peak", counting)
+    responses = model.run_forced_responses(grid, [0.0, np.pi / 2, np.pi], supports=False)
+    assert sum(computed) == grid.size * (2 + 4 + 2)
+    monkeypatch.setattr(forced, "waveform_peak", original)
+    for r in responses:
+        assert np.allclose(r.peak, waveform_peak(r.harmonics), rtol=1e-8, atol=0)
+
+
 @pytest.mark.parametrize("angles", [None, ["0 deg", f"{360 * 40 / 172} deg", f"{360 * 88 / 172} deg", f"{360 * 130 / 172} deg"]])
 def test_shared_peaks_of_time_shifted_meshes_equal_the_computed_ones(angles):
     """Equal spacing: the planets' waveforms are time-shifted copies and share one peak

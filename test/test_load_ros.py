@@ -41,7 +41,7 @@ rclpy = pytest.importorskip("rclpy", reason="rclpy is not importable: source scr
 pytest.importorskip("gear_dynamics_msgs", reason="gear_dynamics_msgs is not importable: source scripts/env.sh first")
 pytest.importorskip("mcap")
 
-from ros_helpers import Program, RosPeer, ShmJanitor, executable, pick_domain_id, ros_env, write_params  # noqa: E402
+from ros_helpers import Program, RosPeer, executable, isolated_peer, ros_env, write_params  # noqa: E402
 
 if not executable("gear_dynamics_node").exists():
     pytest.skip(
@@ -84,22 +84,9 @@ def sample_rpm(i: int) -> float:
 
 @pytest.fixture(scope="module")
 def ros(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("ros_peer")
-    domain = pick_domain_id()
-    env = ros_env(domain, tmp)
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_LOG_DIR", "ROS_HOME"):
-        mp.setenv(key, env[key])
-    mp.delenv("ROS_STATIC_PEERS", raising=False)
-    janitor = ShmJanitor()
-    peer = RosPeer(f"gear_dynamics_load_peer_{os.getpid()}")
-    peer.domain = domain
-    try:
+    """The in-test rclpy peer on this test process's own domain."""
+    with isolated_peer(tmp_path_factory.mktemp("ros_peer"), "gear_dynamics_load_peer") as peer:
         yield peer
-    finally:
-        peer.close()
-        mp.undo()
-        janitor.clean()
 
 
 class Run:

@@ -29,7 +29,7 @@ pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy", reason="rclpy is not importable: source scripts/env.sh kilted|jazzy first")
 pytest.importorskip("gear_dynamics_msgs", reason="gear_dynamics_msgs is not importable: source scripts/env.sh first")
 
-from ros_helpers import Program, RosPeer, ShmJanitor, executable, pick_domain_id, ros_env, write_params  # noqa: E402
+from ros_helpers import Program, RosPeer, executable, isolated_peer, ros_env, write_params  # noqa: E402
 
 if not executable("gear_dynamics_node").exists():
     pytest.skip(
@@ -124,22 +124,8 @@ def assert_status(st: ResonanceStatus, exp: Expected, member: str, rad_s: float)
 @pytest.fixture(scope="module")
 def ros(tmp_path_factory):
     """The in-test rclpy peer, on this test process's domain; Fast DDS leftovers removed at the end."""
-    tmp = tmp_path_factory.mktemp("ros_peer")
-    domain = pick_domain_id()
-    env = ros_env(domain, tmp)
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_LOG_DIR", "ROS_HOME"):
-        mp.setenv(key, env[key])
-    mp.delenv("ROS_STATIC_PEERS", raising=False)
-    janitor = ShmJanitor()
-    peer = RosPeer(f"gear_dynamics_test_peer_{os.getpid()}")
-    peer.domain = domain
-    try:
+    with isolated_peer(tmp_path_factory.mktemp("ros_peer"), "gear_dynamics_test_peer") as peer:
         yield peer
-    finally:
-        peer.close()
-        mp.undo()
-        janitor.clean()
 
 
 @pytest.fixture

@@ -1,0 +1,33 @@
+"""One BLAS thread for the command-line tools and the node, unless the user chose otherwise.
+
+The model's matrices are small (18(N+3) = 126 DOF for the paper's example): a BLAS thread
+pool brings nothing to their products and eigen-solutions, and on a 2-core rig PC its
+spinning threads compete with the main thread (and with the node's DDS threads). Measured
+on the 2-core CI machine (docs/performance.md): the whole analysis of the paper example
+takes about 30 % longer, and varies far more, with OpenBLAS's default of one thread per
+core; the eigen-solution alone goes from 2 ms to 30-100 ms right after a sweep.
+
+The library itself changes nothing: :func:`prefer_single_thread` is called by the
+programs' ``main()`` only. A user who sets OPENBLAS_NUM_THREADS, OMP_NUM_THREADS or
+MKL_NUM_THREADS keeps that setting. threadpoolctl (the scikit-learn project's library for
+this) changes the limit at run time; without it nothing changes.
+"""
+
+from __future__ import annotations
+
+import os
+
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
+
+
+def prefer_single_thread() -> str:
+    """Limit BLAS to one thread unless an environment variable says otherwise; returns what was done."""
+    chosen = [v for v in THREAD_VARIABLES if os.environ.get(v)]
+    if chosen:
+        return f"BLAS threads as set by {chosen[0]}={os.environ[chosen[0]]}"
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return "BLAS threads: library default (threadpoolctl is not installed)"
+    threadpool_limits(limits=1, user_api="blas")
+    return "BLAS threads: 1"
