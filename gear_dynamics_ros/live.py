@@ -497,8 +497,37 @@ class SpeedFusion:
         self.cfg, self.model = cfg, model
 
     def check_value(self, member: str, rad_s: float) -> str:
-        """'' if the value may be used, else the reason to reject it."""
-        return value_reject_reasons(self.cfg, self.model, member, np.array([rad_s]))[0]
+        """'' if the value may be used, else the reason to reject it.
+
+        value_reject_reasons for one value, in plain float arithmetic: the node's path for
+        every sample, where numpy on a one-element array costs ten times more. The same
+        rules in the same order and the same IEEE operations, so the verdicts are the
+        same (test_properties holds the two equal on generated values)."""
+        v = float(rad_s)
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "infinite"
+        gs = self.model.gearset
+        fast = abs(v) * RPM_PER_RAD_S > self.cfg.max_speed_rpm
+        if member == gs.held_member:
+            teeth = gs.ring_teeth if member == "ring" else gs.sun_teeth
+            if fast:
+                return "too_fast"
+            return "held_member_moving" if teeth * abs(v) / (2.0 * math.pi) >= ZERO_MESH_FREQUENCY_HZ else ""
+        if fast:
+            return "too_fast"
+        with np.errstate(over="ignore", invalid="ignore"):  # max_speed_rpm may be set absurdly high
+            speeds = self.model.speeds(member, v)
+        derived = [float(speeds[m]) for m in MEMBERS]
+        f = gs.sun_teeth * abs(derived[0] - derived[2]) / (2.0 * math.pi)  # MEMBERS: sun, ring, carrier
+        if not math.isfinite(f) or not all(math.isfinite(x) for x in derived):
+            return "too_fast"
+        if v < 0 and member not in self.cfg.reversible_members:
+            return "negative"
+        if f < ZERO_MESH_FREQUENCY_HZ:
+            return "zero"
+        return ""
 
     def evaluate(self, values: dict[str, float], now_mono: float) -> Verdict:
         """Verdict for one sample: ``values`` maps member -> rad/s for the members it carries."""

@@ -149,6 +149,7 @@ class BandOccupancy:
         n = len(monitor.resonances)
         self.seconds = np.zeros((n, 2))  # [resonance, band]: error band, warning band
         self.cycles = np.zeros((n, 2))
+        self._harmonic = np.array([r.harmonic for r in monitor.resonances])
         self._last: tuple[float, float, int, int] | None = None  # t, f_m, index, level
 
     def add(self, times_s, evaluation: Evaluation) -> None:
@@ -156,18 +157,32 @@ class BandOccupancy:
         if t.size == 0:
             return
         f, idx, lvl = evaluation.mesh_frequency_hz, evaluation.resonance_index, evaluation.level
+        if t.size == 1 and self._last is not None:
+            return self._add_one(float(t[0]), float(f[0]), int(idx[0]), int(lvl[0]))
         if self._last is not None:
             t = np.concatenate([[self._last[0]], t])
             f = np.concatenate([[self._last[1]], f])
             idx = np.concatenate([[self._last[2]], idx])
             lvl = np.concatenate([[self._last[3]], lvl])
         dt = np.clip(np.diff(t), 0.0, self.max_gap_s)
-        harmonic = np.array([r.harmonic for r in self.monitor.resonances])[idx[:-1]]
+        harmonic = self._harmonic[idx[:-1]]
         for band, level in ((0, 2), (1, 1)):
             mask = lvl[:-1] >= level
             np.add.at(self.seconds[:, band], idx[:-1][mask], dt[mask])
             np.add.at(self.cycles[:, band], idx[:-1][mask], (harmonic * f[:-1] * dt)[mask])
         self._last = (float(t[-1]), float(f[-1]), int(idx[-1]), int(lvl[-1]))
+
+    def _add_one(self, t: float, f: float, idx: int, lvl: int) -> None:
+        """add() for one sample after the first, in plain floats (the node's per-sample path):
+        the interval that ends now belongs to the previous sample; same operations, same order."""
+        t0, f0, i0, l0 = self._last
+        dt = min(max(t - t0, 0.0), self.max_gap_s)
+        cycles = int(self._harmonic[i0]) * f0 * dt
+        for band, level in ((0, 2), (1, 1)):
+            if l0 >= level:
+                self.seconds[i0, band] += dt
+                self.cycles[i0, band] += cycles
+        self._last = (t, f, idx, lvl)
 
     def table(self) -> list[dict]:
         """Rows for every resonance that was approached within the warning band."""

@@ -108,6 +108,25 @@ def test_replay_equals_the_monitor_sample_by_sample(ramp_bag, example):
     assert result.analysis.occupancy.table()
 
 
+def test_band_occupancy_sample_by_sample_equals_the_whole_recording(ramp_bag):
+    """The node adds one sample at a time (a plain-float path), the replay a whole array:
+    the seconds and cycles within each band are the same numbers, bit for bit."""
+    from gear_dynamics_ros.resonance import BandOccupancy
+
+    path, _ = ramp_bag
+    result = replay(path, "/sun_speed", member="sun", units="rpm")
+    ev, monitor = result.evaluation, result.analysis.monitor
+    t = np.cumsum(np.full(ev.mesh_frequency_hz.size, 0.005))
+    t[40:60] += 2.0  # a gap longer than max_gap_s
+    whole, one_by_one = BandOccupancy(monitor), BandOccupancy(monitor)
+    whole.add(t, ev)
+    for i in range(t.size):
+        one_by_one.add(t[i : i + 1], monitor.evaluate(ev.mesh_frequency_hz[i : i + 1]))
+    assert whole.seconds[:, 1].sum() > 0
+    np.testing.assert_array_equal(one_by_one.seconds, whole.seconds)
+    np.testing.assert_array_equal(one_by_one.cycles, whole.cycles)
+
+
 def test_joint_state_field_by_name_and_index_give_the_same_result(tmp_path):
     bag = write_bag(tmp_path / "js" / "js_0.mcap", RAMP_RPM[:500], joint_state=True, extra_topic=False)
     (tmp_path / "js" / "metadata.yaml").write_text(
