@@ -4,7 +4,7 @@ The model's matrices are small (18(N+3) = 126 DOF for the paper's example): a BL
 pool brings nothing to their products and eigen-solutions, and on a 2-core rig PC its
 spinning threads compete with the main thread (and with the node's DDS threads). Measured
 on the 2-core CI machine (docs/performance.md): the whole analysis of the paper example
-takes about 30 % longer, and varies far more, with OpenBLAS's default of one thread per
+takes 30-60 % longer, and varies far more, with OpenBLAS's default of one thread per
 core; the eigen-solution alone goes from 2 ms to 30-100 ms right after a sweep.
 
 The library itself changes nothing: :func:`prefer_single_thread` is called by the
