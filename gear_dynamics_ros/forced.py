@@ -425,15 +425,15 @@ def forced_responses(
             gearset=gs,
             mesh_frequency_hz=freqs,
             mesh_names=[m.name for m in a.meshes],
-            harmonics=harm,
-            peak=peak,
+            harmonics=case_harm,
+            peak=case_peak,
             support_names=support_names,
-            support_harmonics=support,
+            support_harmonics=case_support,
             excitation=ex,
             damping=damp,
             modes_used=int(sel.size),
         )
-        for ex, harm, peak, support in zip(excitations, harm, peak, support, strict=True)
+        for ex, case_harm, case_peak, case_support in zip(excitations, harm, peak, support, strict=True)
     ]
 
 

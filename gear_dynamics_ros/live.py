@@ -509,14 +509,11 @@ class SpeedFusion:
         if math.isinf(v):
             return "infinite"
         gs = self.model.gearset
-        fast = abs(v) * RPM_PER_RAD_S > self.cfg.max_speed_rpm
+        if abs(v) * RPM_PER_RAD_S > self.cfg.max_speed_rpm:
+            return "too_fast"
         if member == gs.held_member:
             teeth = gs.ring_teeth if member == "ring" else gs.sun_teeth
-            if fast:
-                return "too_fast"
             return "held_member_moving" if teeth * abs(v) / (2.0 * math.pi) >= ZERO_MESH_FREQUENCY_HZ else ""
-        if fast:
-            return "too_fast"
         with np.errstate(over="ignore", invalid="ignore"):  # max_speed_rpm may be set absurdly high
             speeds = self.model.speeds(member, v)
         derived = [float(speeds[m]) for m in MEMBERS]

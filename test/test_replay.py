@@ -117,7 +117,7 @@ def test_band_occupancy_sample_by_sample_equals_the_whole_recording(ramp_bag):
     result = replay(path, "/sun_speed", member="sun", units="rpm")
     ev, monitor = result.evaluation, result.analysis.monitor
     t = np.cumsum(np.full(ev.mesh_frequency_hz.size, 0.005))
-    t[40:60] += 2.0  # a gap longer than max_gap_s
+    t[40:] += 2.0  # a gap longer than max_gap_s
     whole, one_by_one = BandOccupancy(monitor), BandOccupancy(monitor)
     whole.add(t, ev)
     for i in range(t.size):
