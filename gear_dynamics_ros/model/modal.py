@@ -12,7 +12,6 @@ import json
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from .assembly import Assembly, node_dofs
 
@@ -137,12 +136,33 @@ def solve_modes(assembly: Assembly) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     m = assembly.reduced_mass
     k = 0.5 * (k + k.T)
     m = 0.5 * (m + m.T)
-    lam, q = scipy.linalg.eigh(k, m)
+    lam, q = generalized_eigh(k, m)
     lam_max = max(float(lam[-1]), 1e-300)
     rigid = lam < RIGID_TOLERANCE * lam_max
     omega = np.sqrt(np.clip(lam, 0.0, None))
     omega[rigid] = 0.0
     return omega, t @ q, rigid
+
+
+def generalized_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and M-orthonormal vectors of K q = λ M q, K symmetric, M positive definite.
+
+    Cholesky reduction, M = L Lᵀ, A = L⁻¹ K L⁻ᵀ, A y = λ y, q = L⁻ᵀ y: the algorithm of
+    LAPACK's sygvd (scipy.linalg.eigh(k, m)), here in numpy so that the model needs no
+    scipy.linalg, whose import is 0.3-0.7 s of `gear-dynamics modes` with scipy >= 1.15
+    (docs/performance.md, "Start-up"). Same cost (~6 ms at 108 DOF), eigenvalues equal to
+    ~1e-15 of the largest; within a repeated frequency any orthonormal basis is as valid."""
+    try:
+        lower = np.linalg.cholesky(m)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            "mass matrix: not positive definite (a node without mass or inertia in a free direction; "
+            "give every node a mass and inertia, or hold that direction rigid)"
+        ) from None
+    inverse = np.linalg.inv(lower)
+    a = inverse @ k @ inverse.T
+    lam, y = np.linalg.eigh(0.5 * (a + a.T))
+    return lam, inverse.T @ y
 
 
 def run_modal(assembly: Assembly) -> ModalResult:
