@@ -507,22 +507,36 @@ def run_case(ws: Workspace, case: Case, seconds: float, warmup: float, index: in
 def measure_startup(ws: Workspace, repeats: int) -> dict:
     """Process start -> the node subscribed to its speed topic and its modal frequencies and
     spectra received (transient local), default parameters (MCAP on, rerun saving)."""
+    from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
+    latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    # the node's Python writes and reads .pyc caches as a rig's does (this machine's shell sets
+    # PYTHONDONTWRITEBYTECODE, and colcon's symlinked sources would then be compiled at every start:
+    # ~0.3 s); the caches go to a folder of the run, filled by a first start that is not counted
+    saved_env = ws.env
+    ws.env = {k: v for k, v in saved_env.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    ws.env["PYTHONPYCACHEPREFIX"] = str(ws.tmp / "pycache")
+    try:
+        return _startup_runs(ws, repeats, latched)
+    finally:
+        ws.env = saved_env
+
+
+def _startup_runs(ws: Workspace, repeats: int, latched) -> dict:
     import rclpy
     from gear_dynamics_msgs.msg import MeshForceSpectra, ModalFrequencies
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
     from std_msgs.msg import Float64
 
-    latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
     times = []
-    for k in range(repeats):
+    for k in range(-1, repeats):  # k = -1: the warm-up start (fills the .pyc caches), not counted
         context = Context()
         rclpy.init(context=context)
-        peer = rclpy.create_node(f"bench_startup_{os.getpid()}_{k}", context=context)
+        peer = rclpy.create_node(f"bench_startup_{os.getpid()}_{k + 1}", context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(peer)
-        ns = f"startup{k}"
+        ns = f"startup{k}" if k >= 0 else "startup_warmup"
         got = {"modes": None, "spectra": None}
         for key, cls, name in (
             ("modes", ModalFrequencies, "modal_frequencies"),
@@ -534,7 +548,7 @@ def measure_startup(ws: Workspace, repeats: int) -> dict:
         pub = peer.create_publisher(Float64, f"/{ns}/sun_speed", _qos(10))
         executor.spin_once(timeout_sec=0.2)
         t0 = time.monotonic()
-        node = NodeProcess(ws, f"startup{k}", {"mcap_enabled": True, "rerun_mode": "save"}, ns=ns)
+        node = NodeProcess(ws, ns, {"mcap_enabled": True, "rerun_mode": "save"}, ns=ns)
         subscribed = None
         try:
             while time.monotonic() - t0 < 120 and (subscribed is None or None in got.values()):
@@ -547,7 +561,8 @@ def measure_startup(ws: Workspace, repeats: int) -> dict:
             executor.shutdown(timeout_sec=1.0)
             peer.destroy_node()
             rclpy.try_shutdown(context=context)
-        times.append({"subscribed_s": subscribed - t0, "modes_s": got["modes"] - t0, "spectra_s": got["spectra"] - t0})
+        if k >= 0:
+            times.append({"subscribed_s": subscribed - t0, "modes_s": got["modes"] - t0, "spectra_s": got["spectra"] - t0})
     ready = [max(t.values()) for t in times]
     return {"runs": times, "ready_median_s": float(np.median(ready)), "target_s": 1.5}
 
