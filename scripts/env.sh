@@ -34,10 +34,13 @@
 #   ROS_HOME=<tmp dir>            optional: everything else under ~/.ros
 # A SIGKILLed process leaves /dev/shm/fastdds_* (Fast DDS shared memory) behind.
 #
-# Do not mix with a sourced /opt/ros: the wheels' Python bootstrapper sets
-# LD_LIBRARY_PATH and a guard variable (_ROS_WHEELS_BOOTSTRAP_COMPLETE) that
-# child processes inherit; this file clears the guard so each venv Python
-# re-executes itself with the right library path.
+# Do not mix with a sourced /opt/ros: the wheels' Python bootstrapper
+# (ros_wheels_bootstrapper.pth) re-executes every venv Python once, with the
+# wheels' ros_*.libs folders on LD_LIBRARY_PATH and a guard variable
+# (_ROS_WHEELS_BOOTSTRAP_COMPLETE) set. This file puts those folders on
+# LD_LIBRARY_PATH itself and sets the guard, so that no Python started from
+# this shell pays that second interpreter start (~0.1 s of every process, of the
+# node's start-up too); a second sourcing replaces both.
 
 _gd_env_main() {
   local distro="${1:-${GEAR_DYNAMICS_DISTRO:-kilted}}"
@@ -97,6 +100,13 @@ _gd_env_main() {
     echo "env.sh: sourcing $install/setup.bash failed ($rc)" >&2
     return "$rc"
   fi
+
+  # What the wheels' bootstrapper would do at every Python start, done once here (see above).
+  local libs
+  for libs in "$venv"/lib/python3*/site-packages/ros_*.libs; do
+    [[ -d "$libs" ]] && LD_LIBRARY_PATH="$libs:$LD_LIBRARY_PATH"
+  done
+  export LD_LIBRARY_PATH _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 
   export RMW_IMPLEMENTATION=rmw_fastrtps_cpp   # the only RMW wheel installed
   export ROS_DISTRO="$distro" ROS_VERSION=2 ROS_PYTHON_VERSION=3
