@@ -886,3 +886,16 @@ def test_uncertainty_bands_widen_the_resonances_and_ride_on_the_messages(ros, la
     summary = summary_of(tmp_path)
     bands_used = summary["models"][-1]["uncertainty_bands"]
     assert bands_used["file"] == str(bands_file) and len(bands_used["modes"]) == len(rows)
+
+
+def test_the_rest_of_a_queue_is_taken_only_behind_a_message_that_waited():
+    """compat.maybe_more_queued: a first message received under 1 ms ago is taken alone (its
+    queue was empty behind it when the node keeps up); one that waited longer, or one without
+    a reception time (Humble), makes the callback take the rest."""
+    from gear_dynamics_ros.ros.compat import FRESH_MESSAGE_NS, maybe_more_queued
+
+    now = 1_800_000_000_000_000_000
+    assert not maybe_more_queued({"received_timestamp": now - FRESH_MESSAGE_NS // 2}, now)
+    assert maybe_more_queued({"received_timestamp": now - FRESH_MESSAGE_NS}, now)
+    assert maybe_more_queued({"received_timestamp": now - 50 * FRESH_MESSAGE_NS}, now)
+    assert maybe_more_queued({"received_timestamp": 0}, now) and maybe_more_queued({}, now)

@@ -122,3 +122,33 @@ def test_recorder_takes_a_batch_of_statuses_at_most_max_rate_and_every_level_cha
     np.testing.assert_allclose(t, t_ns[kept] * 1e-9, rtol=0, atol=1e-6)
     np.testing.assert_array_equal(values, ev.mesh_frequency_hz[kept])
     np.testing.assert_array_equal(scalar_series(Rrd(path), E_LEVEL)[1], ev.level[kept])
+
+
+def test_statuses_one_per_batch_are_decimated_as_in_one_batch(setup):
+    """The node at 500 Hz hands on_statuses one status at a time: the statuses kept are the
+    same as from the whole run in one batch (the first of every 10 ms and every level change)."""
+    from gear_dynamics_ros.monitor.live import StatusBatch
+
+    class Stream:  # records what reaches the stream
+        def __init__(self):
+            self.t = []
+
+        def log_statuses(self, t_s, speeds, fields):
+            self.t.extend(np.asarray(t_s).tolist())
+
+    model, _response, monitor = setup
+    f = np.linspace(0.8, 1.2, 600) * monitor.resonances[0].critical_mesh_frequency_hz  # through a resonance
+    ev = monitor.evaluate(f)
+    speeds = model.speeds("sun", f / float(model.mesh_frequency_hz("sun", 1.0)))
+    t_ns = 1_700_000_000_000_000_000 + np.arange(600, dtype=np.int64) * 2_000_000  # 500 Hz
+    changed = np.concatenate([[True], ev.level[1:] != ev.level[:-1]])
+    whole, single = RerunRecorder(Stream(), max_rate_hz=100.0), RerunRecorder(Stream(), max_rate_hz=100.0)
+    whole.on_statuses(StatusBatch(t_ns, speeds, ["sun"], ev, changed), monitor)
+    for i in range(600):
+        keep = np.array([i])
+        single.on_statuses(
+            StatusBatch(t_ns[keep], {m: v[keep] for m, v in speeds.items()}, ["sun"], ev.take(keep), changed[keep]), monitor
+        )
+    assert changed[1:].any()  # the run passes a band edge
+    assert single.stream.t == whole.stream.t and len(whole.stream.t) >= 121  # one per 10 ms of the 1.2 s, and the changes
+    assert (single.statuses, single.decimated) == (whole.statuses, whole.decimated) == (600, 600 - len(whole.stream.t))

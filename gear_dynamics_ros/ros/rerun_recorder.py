@@ -104,6 +104,9 @@ class RerunRecorder:
         if n == 0:
             return 0
         self.statuses += n
+        if n == 1 and self._decimated_alone(int(statuses.stamp_ns[0]), int(statuses.evaluation.level[0])):
+            self.decimated += 1
+            return 0
         keep = self._decimate(statuses.stamp_ns.astype(np.int64), statuses.evaluation.level.astype(np.int64))
         self.decimated += n - keep.size
         if keep.size == 0:
@@ -122,6 +125,15 @@ class RerunRecorder:
                 {name: (v[k].item() if isinstance(v, np.ndarray) else v[k]) for name, v in fields.items()},
             )
         return int(keep.size)
+
+    def _decimated_alone(self, t_ns: int, level: int) -> bool:
+        """_decimate's verdict on a batch of one status, in plain ints (at 500 Hz nearly every
+        batch is one status and most are decimated: this spares them ~10 numpy calls each)."""
+        if self._last_sent is None or self.min_interval_ns == 0:
+            return False
+        last_ns, last_level = self._last_sent
+        interval = max(1, self.min_interval_ns)
+        return t_ns // interval == last_ns // interval and level == last_level
 
     def _decimate(self, t_ns: np.ndarray, level: np.ndarray) -> np.ndarray:
         """Indices sent: the first status of every min_interval bin of time, and every level change."""
