@@ -58,6 +58,8 @@ STEEL = {"youngs_modulus": 206.8e9, "poisson_ratio": 0.3, "density": 7850.0}
 
 #: a gear-set file is a few kB; anything larger is not one (and is not read further)
 MAX_FILE_BYTES = 1 << 20
+#: deepest nesting of mappings and lists accepted (a gear-set file has 4 levels)
+MAX_NESTING = 64
 #: transmission-error harmonics per mesh type
 MAX_HARMONICS = 50
 
@@ -670,11 +672,13 @@ def _load_yaml_with(loader_class, data: bytes) -> Any:
 
 def _check_nodes(loader: _GearSetLoader, root) -> None:
     seen_nodes: set[int] = set()  # aliases: every node once (an alias bomb is a small graph)
-    stack = [(root, "")]
+    stack = [(root, "", 0)]
     while stack:
-        node, path = stack.pop()
+        node, path, depth = stack.pop()
         if id(node) in seen_nodes:
             continue
+        if depth > MAX_NESTING:  # (the pure-Python parser would stop on RecursionError; libyaml's may not)
+            raise GearSetError("", "nested too deeply to be a gear-set file")
         seen_nodes.add(id(node))
         where = path or "(top level)"
         if node.tag not in _SAFE_TAGS:
@@ -691,13 +695,13 @@ def _check_nodes(loader: _GearSetLoader, root) -> None:
                     where, f"{node.value!r} ({_line(node)}) cannot be read as {_short_tag(node.tag)}: {exc}"
                 ) from None
         elif isinstance(node, yaml.SequenceNode):
-            stack.extend((item, f"{path}[{i}]") for i, item in reversed(list(enumerate(node.value))))
+            stack.extend((item, f"{path}[{i}]", depth + 1) for i, item in reversed(list(enumerate(node.value))))
         elif isinstance(node, yaml.MappingNode):
             first: dict[tuple, Any] = {}
             children = []
             for key_node, value_node in node.value:
                 if key_node.tag == _MERGE_TAG:  # <<: *defaults
-                    children.append((value_node, path))
+                    children.append((value_node, path, depth + 1))
                     continue
                 if not isinstance(key_node, yaml.ScalarNode):
                     raise GearSetError(where, f"a key at {_line(key_node)} is a {key_node.id}: keys must be plain names")
@@ -711,8 +715,8 @@ def _check_nodes(loader: _GearSetLoader, root) -> None:
                         "give each key once (YAML would silently keep the last)",
                     )
                 first[ident] = key_node
-                children.append((key_node, where))
-                children.append((value_node, dotted))
+                children.append((key_node, where, depth + 1))
+                children.append((value_node, dotted, depth + 1))
             stack.extend(reversed(children))
 
 
