@@ -537,8 +537,10 @@ def write_summary(result: ReplayResult, output: Path, paths: dict[str, str]) -> 
     return {"summary": str(summary)}
 
 
-def _campbell_png(result: ReplayResult, path: Path) -> None:
-    from .viz.plotting import save_figure
+def campbell_figure(result: ReplayResult) -> dict:
+    """The Campbell PNG's data, for viz.plotting.campbell_png: the excited modes' lines and the
+    recorded operating path (thinned to at most ~20,000 points), as plain data (picklable)."""
+    from .viz.plotting import CampbellLines
 
     model = result.analysis.model
     member = model.input_member()
@@ -548,13 +550,21 @@ def _campbell_png(result: ReplayResult, path: Path) -> None:
     top_rpm = max(float(path_rpm.max()) * 1.1 if path_rpm.size else 0.0, 1.0)
     per_rpm = float(model.mesh_frequency_hz(member, 2 * math.pi / 60))
     campbell = model.run_campbell(speed_rpm=np.linspace(0.0, top_rpm, 200), member=member, stagger=result.config.stagger_rad)
-    campbell.resonances = [r for r in result.analysis.monitor.resonances]
     if f_m.size > 20000:
         step = f_m.size // 20000
         path_rpm, f_m = path_rpm[::step], f_m[::step]
-    ax = campbell.plot(path_rpm=path_rpm, path_hz=f_m)
-    ax.set_ylim(0, max(per_rpm * top_rpm * result.analysis.gearset.excitation.harmonics, 1.0))
-    save_figure(ax, path)
+    return {
+        "campbell": CampbellLines.of(campbell, result.analysis.monitor.resonances),
+        "path_rpm": path_rpm,
+        "path_hz": f_m,
+        "ylim": (0, max(per_rpm * top_rpm * result.analysis.gearset.excitation.harmonics, 1.0)),
+    }
+
+
+def _campbell_png(result: ReplayResult, path: Path) -> None:
+    from .viz.plotting import campbell_png
+
+    campbell_png(path, **campbell_figure(result))
 
 
 def status_columns(result: ReplayResult, line: Timeline) -> dict:

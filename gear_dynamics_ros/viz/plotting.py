@@ -1,6 +1,14 @@
-"""Plots of the results (matplotlib, Agg). Computing lives elsewhere; these only draw."""
+"""Plots of the results (matplotlib, Agg). Computing lives elsewhere; these only draw.
+
+The ``plot_*`` functions draw on given axes, or on new pyplot figures (``result.plot()`` in
+a notebook). Figures drawn only to be saved (the replay's Campbell PNG) are made with
+:func:`figure_axes`: a ``matplotlib.figure.Figure`` on the Agg canvas, without importing
+pyplot and its backend machinery.
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,6 +27,16 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def figure_axes(figsize: tuple[float, float], nrows: int = 1, ncols: int = 1, **kwargs):
+    """Axes of a new figure on the Agg canvas, outside pyplot (nothing to close, no pyplot import)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig.subplots(nrows, ncols, **kwargs)
 
 
 def plot_modes(modal, ax=None, max_frequency_hz: float | None = None):
@@ -178,4 +196,49 @@ def save_figure(ax_or_axes, path) -> None:
     fig = axes[0].figure
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    _pyplot().close(fig)
+    if getattr(fig.canvas, "manager", None) is not None:  # a pyplot figure (figure_axes' have none)
+        _pyplot().close(fig)
+
+
+@dataclass
+class CampbellMark:
+    """One resonance as plot_campbell draws it: its mode line and its crossing."""
+
+    type: str
+    group: int
+    frequency_hz: float
+    speed_rpm: float  # where its harmonic line crosses it
+
+
+@dataclass
+class CampbellLines:
+    """What plot_campbell draws of a CampbellResult, as plain data: it pickles, and unpickles
+    with numpy and this module only (the Campbell PNG is drawn in a child process, png_process)."""
+
+    member: str
+    speed_rpm: np.ndarray
+    mesh_frequency_hz: np.ndarray
+    harmonics: int
+    resonances: list[CampbellMark]
+
+    @classmethod
+    def of(cls, campbell, resonances=None) -> CampbellLines:
+        """From a model.gearset_model.CampbellResult; ``resonances``: these instead of its own."""
+        marks = [
+            CampbellMark(str(r.type), int(r.group), float(r.frequency_hz), float(campbell.crossing_speed_rpm(r)))
+            for r in (campbell.resonances if resonances is None else resonances)
+        ]
+        speed, f_m = np.asarray(campbell.speed_rpm), np.asarray(campbell.mesh_frequency_hz)
+        return cls(campbell.member, speed, f_m, int(campbell.harmonics), marks)
+
+    def crossing_speed_rpm(self, mark: CampbellMark) -> float:
+        return mark.speed_rpm
+
+
+def campbell_png(path, campbell, path_rpm=None, path_hz=None, ylim=None) -> None:
+    """A Campbell diagram (a CampbellResult or CampbellLines) with an operating path, as a PNG
+    file drawn outside pyplot; ``ylim``: the frequency axis' (bottom, top)."""
+    ax = plot_campbell(campbell, ax=figure_axes((9, 6)), path_rpm=path_rpm, path_hz=path_hz)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    save_figure(ax, path)
