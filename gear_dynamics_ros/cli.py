@@ -135,7 +135,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     # they are added only when that command runs, so that --help imports nothing heavy
     p = sub.add_parser("replay", help="resonance analysis of a recorded bag (no ROS needed)")
     if command == "replay":
-        from .replay import add_replay_arguments
+        from .replay_command import add_replay_arguments
 
         add_replay_arguments(p)
     p = sub.add_parser("recover", help="rewrite the readable part of a cut-short MCAP log into a complete file")
@@ -285,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"modes": cmd_modes, "response": cmd_response, "campbell": cmd_campbell}
     try:
         if args.command == "replay":
-            from .replay import run_replay_command
+            from .replay_command import run_replay_command
 
             return run_replay_command(args)
         if args.command == "recover":

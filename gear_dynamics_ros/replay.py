@@ -46,9 +46,9 @@ With vibration topics (the recorded vibration_channels, or --vibration; replay_v
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
+import logging
 import math
 import sys
 import tempfile
@@ -59,13 +59,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .model.gearset_file import GearSetError
 from .model.kinematics import MEMBERS, UNIT_TO_RAD_S, mesh_frequency_hz
 from .monitor.analysis import build_analysis
 from .monitor.config import NodeConfig, default_values, validate_config
 from .monitor.speed_checks import value_reject_reasons
 from .recording.bag_reader import BagError, FieldSeries, overview, read_field
 from .recording.writer_stats import LogTimes
+
+log = logging.getLogger(__name__)
+
+#: longest wait for the drawing process's Campbell PNG (it is drawn here after that)
+PNG_TIMEOUT_S = 120.0
 
 #: node parameters that come from the gear-set file when the replay is given --config
 _FILE_MODEL_PARAMETERS = (
@@ -76,35 +80,6 @@ _FILE_MODEL_PARAMETERS = (
     "mass_damping_per_s",
     "harmonics",
 )
-
-
-def add_replay_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("bag", help="rosbag2 folder (metadata.yaml + .mcap or .db3), or an .mcap or .db3 file")
-    p.add_argument("--speed-topic", metavar="T", help="topic carrying the speed (default: from the bag, see --help)")
-    p.add_argument("--field", metavar="PATH", help="numeric field: data, velocity[2], velocity[name=sun_joint], a.b[0].c")
-    p.add_argument("--member", choices=MEMBERS, help="which member's speed the topic carries")
-    p.add_argument("--units", choices=("rpm", "rad/s", "Hz"), help="units of the speed values")
-    p.add_argument("--config", metavar="GEARSET.yaml", help="gear-set file (default: the one recorded in the bag)")
-    p.add_argument("--output", metavar="DIR", help="output folder (default: <bag>-replay)")
-    p.add_argument(
-        "--timeline-period",
-        type=float,
-        default=0.01,
-        metavar="S",
-        help="timeline and MCAP resolution in seconds; 0 = every accepted sample (default 0.01)",
-    )
-    p.add_argument("--no-rrd", action="store_true", help="do not write the rerun recording")
-    p.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar on standard error")
-    p.add_argument(
-        "--vibration",
-        action="append",
-        metavar="TOPIC,CHANNEL,UNIT,ANGLE_DEG,RATE[,TYPE]",
-        help="a vibration channel to analyse (repeatable; TYPE vibration_chunk (default) | float32_array |"
-        " float64_array); default: the node's vibration_channels recorded in the bag",
-    )
-    p.add_argument("--scheduler", metavar="ADDRESS", help="analyse the vibration channels on this Dask cluster")
-    p.add_argument("--workers", type=int, metavar="N", help="worker processes of the local Dask cluster (default: one per core)")
-    p.add_argument("--serial", action="store_true", help="analyse the vibration channels in this process, one after another")
 
 
 @dataclass
@@ -621,9 +596,9 @@ def _write_mcap(result: ReplayResult, line: Timeline, path: Path) -> None:
 def rrd_stream(path: Path):
     """The stream _write_rrd writes with. Made before the analysis, it hides the worker's
     start (importing rerun: ~2 s) behind it; its queue takes a whole replay at once."""
-    from .viz.rerun_stream import RerunStream
+    from .viz.rerun_stream import replay_recording
 
-    return RerunStream("save", path=str(path), application_id="gear_dynamics_replay", queue_size=2**62)
+    return replay_recording(path)
 
 
 def _write_rrd(result: ReplayResult, line: Timeline, path: Path, timeout_s: float = 600.0, stream=None) -> str:
@@ -631,7 +606,9 @@ def _write_rrd(result: ReplayResult, line: Timeline, path: Path, timeout_s: floa
 
     The rerun worker writes it straight to the file, in chunks of a few thousand rows, with
     rerun's footer (a recording this size keeps its index small); ``timeout_s`` only bounds
-    a worker that hangs. ``stream``: one from :func:`rrd_stream`, started earlier."""
+    a worker that hangs. ``stream``: one from :func:`rrd_stream`, started earlier, maybe
+    writing under another name (the command's ``replay.partial.rrd``): what it wrote is moved
+    to ``path`` (and ``<stem>.1.rrd``, ... after a worker restart) once it is closed, failed or not."""
     cols = line.columns
     n = int(cols["time_s"].size)
     stream = stream or rrd_stream(path)
@@ -655,11 +632,23 @@ def _write_rrd(result: ReplayResult, line: Timeline, path: Path, timeout_s: floa
     accepted = stream.log_statuses(cols["time_s"], speeds, statuses) if n else 0
     vibration_items = _log_vibration(stream, result)
     clean = stream.close(timeout=timeout_s)
+    _move_rrd(stream, path)
     if stream.problem or accepted != n or stream.logged != n + 1 + vibration_items:
         raise OSError(stream.problem or stream.last_error or f"{stream.logged - 1} of {n} rows written")
     if not clean:
         raise OSError(f"the .rrd was not finished within {timeout_s:g} s ({stream.last_error or 'no error reported'})")
     return str(path)
+
+
+def _move_rrd(stream, path: Path) -> None:
+    """The stream's files (``stream.files``: its path, then one per restarted worker) renamed
+    from the stream's stem to ``path``'s (a file still being finished keeps its inode)."""
+    source, target = str(Path(stream.path).with_suffix("")), str(Path(path).with_suffix(""))
+    if source == target:
+        return
+    for name in stream.files:
+        if name.startswith(source) and Path(name).exists():
+            Path(name).replace(target + name[len(source) :])
 
 
 def _log_vibration(stream, result: ReplayResult) -> int:
@@ -683,9 +672,14 @@ def _timed(result: ReplayResult, name: str):
         result.cpu_s[name] = time.process_time() - cpu
 
 
-def write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool = True) -> dict[str, str]:
+def write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool = True, stream=None, png=None) -> dict[str, str]:
     """Every output into ``output``; each one's time goes to ``result.timings_s``. An output
-    that cannot be written (MCAP, .rrd) is reported in the paths and the summary; the rest stands."""
+    that cannot be written (MCAP, .rrd) is reported in the paths and the summary; the rest stands.
+
+    Started before the analysis by the command (replay_command), so that their start-up
+    overlaps it: ``stream``, the .rrd's (:func:`rrd_stream`); ``png``, a
+    viz.png_process.PngProcess that draws the Campbell PNG while the rest is written (if it
+    fails, the PNG is drawn here, as without it)."""
     output.mkdir(parents=True, exist_ok=True)
     with _timed(result, "timeline"):
         line = timeline(result, period)
@@ -693,7 +687,10 @@ def write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool =
     with _timed(result, "bands"):
         paths.update(write_bands(result, output))
     with _timed(result, "campbell"):
-        _campbell_png(result, output / "campbell.png")
+        if png is not None:
+            png.draw("campbell_png", output / "campbell.png", **campbell_figure(result))
+        else:
+            _campbell_png(result, output / "campbell.png")
         paths["campbell"] = str(output / "campbell.png")
     with _timed(result, "mcap"):
         try:
@@ -704,9 +701,14 @@ def write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool =
     if rrd:
         with _timed(result, "rrd"):
             try:
-                paths["rrd"] = _write_rrd(result, line, output / "replay.rrd")
+                paths["rrd"] = _write_rrd(result, line, output / "replay.rrd", stream=stream)
             except Exception as exc:  # noqa: BLE001
                 paths["rrd_error"] = f"{type(exc).__name__}: {exc}"
+    if png is not None:
+        with _timed(result, "campbell_wait"):
+            if not png.wait(timeout=PNG_TIMEOUT_S):
+                log.warning("campbell.png: %s; drawing it in this process", png.problem)
+                _campbell_png(result, output / "campbell.png")
     if result.vibration:
         from .replay_vibration import write_vibration_outputs
 
@@ -742,32 +744,3 @@ def _print_report(result: ReplayResult, paths: dict[str, str], seconds: float) -
             print(line)
     for key, value in paths.items():
         print(f"{key}: {value}")
-
-
-def run_replay_command(args) -> int:
-    update, done = _progress(args.progress)
-    t0 = time.perf_counter()
-    try:
-        result = replay(
-            args.bag,
-            args.speed_topic,
-            args.field,
-            args.member,
-            args.units,
-            args.config,
-            progress=update,
-            vibration=args.vibration,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            serial=args.serial,
-        )
-    except (BagError, GearSetError, ValueError) as exc:
-        done()
-        print(f"gear-dynamics replay: error: {exc}", file=sys.stderr)
-        return 2
-    done()
-    bag = Path(args.bag)
-    output = Path(args.output) if args.output else bag.parent / f"{bag.stem if bag.is_file() else bag.name}-replay"
-    paths = write_outputs(result, output, args.timeline_period, rrd=not args.no_rrd)
-    _print_report(result, paths, time.perf_counter() - t0)
-    return 0

@@ -1017,3 +1017,10 @@ class RerunStream:
             worker.exited.wait(2.0)
         elif worker.closed_clean is not True or worker.returncode != EXIT_OK:
             self._clean = False
+
+
+def replay_recording(path: str | os.PathLike) -> RerunStream:
+    """The bag replay's .rrd stream (replay.rrd_stream): saved to ``path``, with a queue that
+    takes a whole replay at once. Made before the analysis, its worker's start (importing
+    rerun, ~2 s) overlaps it."""
+    return RerunStream("save", path=os.fspath(path), application_id="gear_dynamics_replay", queue_size=2**62)
