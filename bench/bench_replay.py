@@ -1,15 +1,24 @@
 """Benchmark 3: replaying recorded speed data end to end (docs/performance.md).
 
-    .venv/bin/python bench/bench_replay.py [--cases 60s,1h] [--no-rrd] [--sqlite] [--baseline-messages 200000] [--json FILE]
+    .venv/bin/python bench/bench_replay.py [--cases 60s,1h] [--repeat 3] [--no-rrd] [--sqlite]
+                                           [--baseline-messages 200000] [--json FILE]
 
 Generates (once, cached in --workdir) rosbag2 bag folders of 1 kHz std_msgs/Float64 sun
 speed, the node's layout (Rosbag2McapWriter: zstd chunks, metadata.yaml), sweeping up and
-down through the example's resonances; then for each case runs the whole replay the way
-`gear-dynamics replay BAG --no-rrd` (or with the .rrd) does and prints its parts:
+down through the example's resonances; then for each case:
 
-* reading (bag to arrays), building the model, the analysis (sample checks, kinematics,
+* the whole replay, as a user runs it: ``python -m gear_dynamics_ros.cli replay BAG
+  --speed-topic /sun_speed --member sun --units rpm --output DIR`` (with the .rrd unless
+  --no-rrd) in a new process, from its start to its exit (the interpreter's start, the
+  imports, the rerun worker and the drawing process included), --repeat times: wall (median,
+  and each run, with the 1-minute load average before it) and CPU of the command and its
+  children, against the target;
+* its parts, in this process (imports done: they are in the whole only), the way the command
+  runs them (replay_command.EarlyOutputs started first, then replay() and write_outputs()):
+  reading (bag to arrays), building the model, the analysis (sample checks, kinematics,
   resonance evaluation, band occupancy), each output (timeline CSV/JSON, bands, Campbell
-  PNG, results MCAP, .rrd unless --no-rrd, summary), and the whole, wall and CPU time;
+  PNG handed over, results MCAP, .rrd unless --no-rrd, the wait for the PNG, summary), wall
+  and CPU time of this process;
 * with --sqlite, the same bag as a Humble-style .db3 (written once), read the same way;
 * the baseline: decoding each message with mcap-ros2-support's per-message decoder
   (mcap_ros2.decoder.DecoderFactory through mcap's reader), on the first
@@ -32,7 +41,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
+import shutil
 import sqlite3
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -44,8 +57,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_listen: the rig
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))  # bag_fixtures: the rig's bag
 
+ROOT = Path(__file__).resolve().parents[1]
 T0_NS = 1_700_000_000_000_000_000
 CASES = {"60s": 60.0, "10min": 600.0, "1h": 3600.0}
+#: the whole replay's targets [s], outputs included (docs/performance.md, section 3)
+TARGETS_S = {"60s": 5.0, "1h": 60.0}
 SPEED_RATE_HZ = 1000.0
 
 
@@ -132,14 +148,40 @@ def baseline(path: Path, limit: int) -> tuple[int, float]:
     return count, time.perf_counter() - t0
 
 
-def run_case(bag: Path, out: Path, rrd: bool) -> dict:
-    from gear_dynamics_ros.replay import replay, write_outputs
+def run_command(bag: Path, out: Path, rrd: bool) -> dict:
+    """`gear-dynamics replay` in a new process, as a user runs it: wall from start to exit,
+    CPU of it and its children (the rerun worker, the drawing process)."""
+    argv = [sys.executable, "-m", "gear_dynamics_ros.cli", "replay", str(bag), "--speed-topic", "/sun_speed"]
+    argv += ["--member", "sun", "--units", "rpm", "--output", str(out), "--progress", "off"] + ([] if rrd else ["--no-rrd"])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    shutil.rmtree(out, ignore_errors=True)
+    load = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall = time.perf_counter()
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - wall
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_replay: {' '.join(argv)} failed ({done.returncode}):\n{done.stderr[-3000:]}")
+    missing = [k for k in ("campbell:", "mcap:", "rrd:" if rrd else "summary:") if f"\n{k} " not in "\n" + done.stdout]
+    if missing or "_error:" in done.stdout:
+        raise SystemExit(f"bench_replay: an output is missing or failed ({missing}):\n{done.stdout[-3000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "load_1min": load}
 
+
+def run_parts(bag: Path, out: Path, rrd: bool) -> dict:
+    """The parts, in this process, in the command's order (replay_command.run_replay_command)."""
+    from gear_dynamics_ros.replay import replay, write_outputs
+    from gear_dynamics_ros.replay_command import EarlyOutputs
+
+    shutil.rmtree(out, ignore_errors=True)
     wall, cpu = time.perf_counter(), time.process_time()
+    early = EarlyOutputs(out, rrd)
     result = replay(bag, "/sun_speed", member="sun", units="rpm")
-    write_outputs(result, out, period=0.01, rrd=rrd)
+    write_outputs(result, out, period=0.01, rrd=rrd, stream=early.stream, png=early.png)
     parts = dict(result.timings_s)
-    parts["whole"] = time.perf_counter() - wall
+    parts["in_process"] = time.perf_counter() - wall
     return {
         "messages": int(result.reasons.size),
         "parts_s": parts,
@@ -148,14 +190,31 @@ def run_case(bag: Path, out: Path, rrd: bool) -> dict:
     }
 
 
+def run_case(name: str, bag: Path, out: Path, rrd: bool, repeat: int) -> dict:
+    runs = [run_command(bag, out, rrd) for _ in range(max(1, repeat))]
+    case = run_parts(bag, out.with_name(out.name + "-parts"), rrd)
+    case["command_runs"] = runs
+    case["whole_s"] = statistics.median(r["wall_s"] for r in runs)
+    case["whole_cpu_s"] = statistics.median(r["cpu_s"] for r in runs)
+    case["target_s"] = TARGETS_S.get(name)
+    return case
+
+
 def print_case(name: str, figures: dict, rrd: bool) -> None:
     p = figures["parts_s"]
-    order = ["reading", "model", "analysis", "timeline", "bands", "campbell", "mcap", "rrd", "summary"]
+    order = ["reading", "model", "analysis", "timeline", "bands", "campbell", "mcap", "rrd", "campbell_wait", "summary"]
     text = ", ".join(f"{k} {p[k]:.2f}" for k in order if k in p)
     n = figures["messages"]
     with_rrd = "with" if rrd else "without"
-    print(f"{name}: {n} messages; whole replay {p['whole']:.2f} s wall, {figures['cpu_s']:.2f} s CPU ({with_rrd} .rrd)")
-    print(f"  parts [s]: {text}")
+    runs = figures["command_runs"]
+    target = figures["target_s"]
+    verdict = "" if target is None else f" (target <= {target:g} s: {'met' if figures['whole_s'] <= target else 'NOT met'})"
+    print(
+        f"{name}: {n} messages; whole replay (gear-dynamics replay, {with_rrd} .rrd, median of {len(runs)}):"
+        f" {figures['whole_s']:.2f} s wall{verdict}, {figures['whole_cpu_s']:.2f} s CPU with its children"
+    )
+    print("  runs [s]: " + ", ".join(f"{r['wall_s']:.2f} (load {r['load_1min']:.2f})" for r in runs))
+    print(f"  parts in this process, imports done [s]: {text}; together {p['in_process']:.2f} ({figures['cpu_s']:.2f} CPU)")
     c = figures["parts_cpu_s"]
     print(f"  parts, CPU [s]: {', '.join(f'{k} {c[k]:.2f}' for k in order if k in c)}")
     print(f"  reading + analysis: {n / (p['reading'] + p['analysis']) / 1e6:.2f} M msg/s")
@@ -218,6 +277,7 @@ def print_listening(figures: dict, workers) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", default="60s,1h", help=f"comma-separated, of {', '.join(CASES)} (default 60s,1h)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of the command per case (the median is the figure)")
     ap.add_argument("--no-rrd", action="store_true", help="leave out the .rrd (the rerun part)")
     ap.add_argument("--sqlite", action="store_true", help="also read each case as a Humble sqlite3 bag")
     ap.add_argument("--baseline-messages", type=int, default=200_000)
@@ -227,6 +287,9 @@ def main() -> int:
     ap.add_argument("--workers", type=int, help="--listen: local Dask workers (default: one per core)")
     ap.add_argument("--serial", action="store_true", help="--listen: every channel in this process")
     args = ap.parse_args()
+    from gear_dynamics_ros.model.blas import prefer_single_thread
+
+    prefer_single_thread()  # as the command does (cli.main): the parts in this process run as there
     work = Path(args.workdir)
     work.mkdir(parents=True, exist_ok=True)
     rrd = not args.no_rrd
@@ -252,13 +315,13 @@ def main() -> int:
             size = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
             print(f"generated {bag} ({n} messages, {size:.1f} MB) in {time.perf_counter() - t:.1f} s")
         longest = bag
-        case = run_case(bag, work / f"replay-{name}-{os.getpid()}", rrd)
+        case = run_case(name, bag, work / f"replay-{name}-{os.getpid()}", rrd, args.repeat)
         print_case(name, case, rrd)
         if args.sqlite:
             db = work / f"speed_{name}_1khz_sqlite3"
             if not (db / "metadata.yaml").is_file():
                 make_sqlite_bag(bag, db)
-            case["sqlite3"] = run_case(db, work / f"replay-{name}-sqlite3-{os.getpid()}", rrd)
+            case["sqlite3"] = run_case(name, db, work / f"replay-{name}-sqlite3-{os.getpid()}", rrd, args.repeat)
             print_case(f"{name} (sqlite3)", case["sqlite3"], rrd)
         figures["cases"][name] = case
     if longest is not None:
