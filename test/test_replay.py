@@ -405,3 +405,56 @@ def test_decimation_of_times_in_order_equals_the_sorting_one(samples, period):
     np.testing.assert_array_equal(decimate(t, margin, period), np.sort(order[first]))
     shuffled = np.random.default_rng(len(samples)).permutation(t.size)  # out of order: the sorting path
     assert set(t[shuffled][decimate(t[shuffled], margin[shuffled], period)]) <= set(t)
+
+
+# --------------------------------------------------------------------------- the Campbell PNG
+
+
+def _image(path: Path) -> np.ndarray:
+    from matplotlib import image
+
+    return image.imread(path)
+
+
+def test_campbell_png_from_the_drawing_process_is_the_pyplot_drawing(tmp_path, ramp_bag):
+    """The PNG drawn in the child process (viz.png_process, on a Figure with the Agg canvas)
+    has the pixels of the same diagram drawn through pyplot in this process."""
+    import math
+
+    from gear_dynamics_ros.replay import write_outputs
+    from gear_dynamics_ros.viz.plotting import save_figure
+    from gear_dynamics_ros.viz.png_process import PngProcess
+
+    path, _ = ramp_bag
+    result = replay(path, "/sun_speed", progress=None)
+    png = PngProcess()
+    paths = write_outputs(result, tmp_path / "out", period=0.01, rrd=False, png=png)
+    assert png.proc.returncode == 0 and png.problem is None  # drawn there, not here
+    # the same diagram as the replay drew it before (pyplot, this process)
+    model = result.analysis.model
+    member = model.input_member()
+    path_rpm = np.abs(result.speeds()[member]) * 60 / (2 * math.pi)
+    top_rpm = float(path_rpm.max()) * 1.1
+    campbell = model.run_campbell(speed_rpm=np.linspace(0.0, top_rpm, 200), member=member, stagger=result.config.stagger_rad)
+    campbell.resonances = list(result.analysis.monitor.resonances)
+    ax = campbell.plot(path_rpm=path_rpm, path_hz=result.evaluation.mesh_frequency_hz)
+    per_rpm = float(model.mesh_frequency_hz(member, 2 * math.pi / 60))
+    ax.set_ylim(0, per_rpm * top_rpm * result.analysis.gearset.excitation.harmonics)
+    save_figure(ax, tmp_path / "pyplot.png")
+    drawn, expected = _image(Path(paths["campbell"])), _image(tmp_path / "pyplot.png")
+    assert drawn.shape == expected.shape == (720, 1080, 4)
+    np.testing.assert_array_equal(drawn, expected)
+
+
+def test_campbell_png_is_drawn_here_when_the_drawing_process_fails(tmp_path, ramp_bag, caplog):
+    from gear_dynamics_ros.replay import write_outputs
+    from gear_dynamics_ros.viz.png_process import PngProcess
+
+    path, _ = ramp_bag
+    result = replay(path, "/sun_speed", progress=None)
+    broken = PngProcess(python=str(tmp_path / "no-such-python"))
+    assert broken.proc is None and "cannot start" in broken.problem
+    paths = write_outputs(result, tmp_path / "a", period=0.01, rrd=False, png=broken)
+    assert any("campbell.png: cannot start the drawing process" in r.getMessage() for r in caplog.records)
+    write_outputs(result, tmp_path / "b", period=0.01, rrd=False)  # no drawing process: drawn here
+    np.testing.assert_array_equal(_image(Path(paths["campbell"])), _image(tmp_path / "b" / "campbell.png"))

@@ -520,6 +520,95 @@ def test_replay_rrd_holds_every_timeline_row(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
 
 
+def test_the_replay_command_starts_the_rrd_worker_before_the_analysis(tmp_path, monkeypatch, capsys):
+    """`gear-dynamics replay` starts the rerun worker (and the drawing process) before it reads
+    the bag; the early .rrd, written as replay.partial.rrd, ends as replay.rrd with every row."""
+    from test_replay import RAMP_RPM, write_bag
+
+    from gear_dynamics_ros import replay as replay_module
+    from gear_dynamics_ros import replay_command
+    from gear_dynamics_ros.cli import main
+
+    bag = write_bag(tmp_path / "ramp.mcap", RAMP_RPM)
+    out = tmp_path / "out"
+    started = []
+
+    class Recorded(replay_command.EarlyOutputs):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            started.append(self)
+
+    analysis = replay_module.replay
+
+    def replay_after_the_start(*args, **kwargs):
+        early = started[0]  # made before the replay: IndexError otherwise
+        deadline = time.monotonic() + 30.0
+        while early.stream.worker_pid is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert early.stream.worker_pid is not None, "no rerun worker before the analysis"
+        assert early.png.proc.poll() is None  # the drawing process, importing matplotlib
+        assert early.stream.path == str(out / replay_command.PARTIAL_RRD)
+        return analysis(*args, **kwargs)
+
+    monkeypatch.setattr(replay_command, "EarlyOutputs", Recorded)
+    monkeypatch.setattr(replay_module, "replay", replay_after_the_start)
+    argv = ["replay", str(bag), "--speed-topic", "/sun_speed", "--output", str(out), "--timeline-period", "0"]
+    assert main([*argv, "--progress", "off"]) == 0
+    text = capsys.readouterr().out
+    assert f"rrd: {out / 'replay.rrd'}" in text and "rrd_error" not in text
+    assert sorted(p.name for p in out.glob("*.rrd")) == ["replay.rrd"]  # the partial one renamed, none left over
+    line = json.loads((out / "timeline.json").read_text())
+    t, f_m = scalar_series(Rrd(str(out / "replay.rrd")), f"{names.E_HARMONICS}/1")
+    np.testing.assert_allclose(t, line["time_s"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(f_m, line["mesh_frequency_hz"], rtol=1e-8)
+    verify = [viewer_executable(), "rrd", "verify", str(out / "replay.rrd")]
+    done = subprocess.run(verify, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert started[0].png.proc.returncode == 0  # the PNG came from the drawing process
+
+
+def test_a_failed_replay_command_leaves_an_earlier_rrd_alone(tmp_path, monkeypatch, capsys):
+    """The worker started early writes replay.partial.rrd: a replay that fails once that file
+    is open (a bag damaged late, say) removes it, and neither touches the replay.rrd already in
+    the folder nor leaves a folder it made."""
+    from test_replay import RAMP_RPM, write_bag
+
+    from gear_dynamics_ros import replay as replay_module
+    from gear_dynamics_ros import replay_command
+    from gear_dynamics_ros.cli import main
+    from gear_dynamics_ros.recording.bag_reader import BagError
+
+    bag = write_bag(tmp_path / "ramp.mcap", RAMP_RPM)
+    started = []
+
+    class Recorded(replay_command.EarlyOutputs):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            started.append(self)
+
+    def fails_late(*args, **kwargs):
+        stream = started[-1].stream
+        deadline = time.monotonic() + 30.0
+        while stream.state != "streaming" and time.monotonic() < deadline:  # the worker has opened its file
+            time.sleep(0.01)
+        assert stream.state == "streaming" and Path(stream.path).name == "replay.partial.rrd"
+        raise BagError("damaged after the first chunk")
+
+    monkeypatch.setattr(replay_command, "EarlyOutputs", Recorded)
+    monkeypatch.setattr(replay_module, "replay", fails_late)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "replay.rrd").write_bytes(b"an earlier replay")
+    assert main(["replay", str(bag), "--output", str(out), "--progress", "off"]) == 2
+    assert "damaged after the first chunk" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["replay.rrd"]
+    assert (out / "replay.rrd").read_bytes() == b"an earlier replay"
+    fresh = tmp_path / "fresh"
+    assert main(["replay", str(bag), "--output", str(fresh), "--progress", "off"]) == 2
+    assert not fresh.exists()
+    assert all(early.png.proc.poll() is not None for early in started)  # no drawing process left
+
+
 # ---------------------------------------------------------------------------- bounded queue
 
 
