@@ -9,6 +9,8 @@ BAG is a rosbag2 folder (``metadata.yaml`` and its ``.mcap`` or ``.db3`` files, 
 ``ros2 bag record``), a folder of such files without metadata, or one ``.mcap`` or ``.db3``
 file. The speed may come from any message type with a numeric field (``data``,
 ``velocity[2]``, ``velocity[name=sun_joint]``, ``request[0].float64_value``, ...).
+The command's options and the command itself are in ``replay_command`` (which starts the
+.rrd's rerun worker and the Campbell PNG's drawing process before this module is imported).
 
 Which model: a bag the gear_dynamics node recorded carries the gear-set file, its hash and
 the node's resolved parameters in its ``gear_dynamics`` metadata record; the replay rebuilds
@@ -514,7 +516,7 @@ def write_summary(result: ReplayResult, output: Path, paths: dict[str, str]) -> 
 
 def campbell_figure(result: ReplayResult) -> dict:
     """The Campbell PNG's data, for viz.plotting.campbell_png: the excited modes' lines and the
-    recorded operating path (thinned to at most ~20,000 points), as plain data (picklable)."""
+    recorded operating path (thinned to at most ~20,000 points), as plain data (viz.png_process sends it to its child)."""
     from .viz.plotting import CampbellLines
 
     model = result.analysis.model

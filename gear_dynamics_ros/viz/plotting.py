@@ -212,8 +212,8 @@ class CampbellMark:
 
 @dataclass
 class CampbellLines:
-    """What plot_campbell draws of a CampbellResult, as plain data: it pickles, and unpickles
-    with numpy and this module only (the Campbell PNG is drawn in a child process, png_process)."""
+    """What plot_campbell draws of a CampbellResult, as plain data (arrays, numbers, text), which
+    viz.png_process sends to the child process that draws the replay's Campbell PNG."""
 
     member: str
     speed_rpm: np.ndarray

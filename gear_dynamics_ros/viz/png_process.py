@@ -11,22 +11,32 @@ analyses; it draws when it is given the data, and the replay waits for it only a
     >>> png.close()                                         # not needed after all: ended
 
 The child is this interpreter with this package's folder first on ``sys.path`` (so the same
-code draws), started as ``python -c BOOTSTRAP``. It reads one pickle, (name of a function of
-``viz.plotting``, path, keyword arguments), from its standard input, calls the function, and
-prints one JSON line: ``{"ok": true}`` or ``{"error": "..."}``. What the data are made of must
-unpickle with numpy and viz.plotting alone (``plotting.CampbellLines``, arrays, numbers).
-A caller that gets False draws in its own process (the replay does), so a failed child costs
-time, never the file.
+code draws), started as ``python -c BOOTSTRAP``. It reads one frame of the rerun worker's wire
+format (``rerun_worker/wire.py``: a JSON header, numpy arrays as raw buffers with dtype and
+shape; never a pickle) from its standard input: the name of a function of ``viz.plotting``
+(of :data:`FUNCTIONS`), the path and the keyword arguments, made of JSON values, arrays and the
+plain dataclasses of :data:`DATACLASSES`; it calls the function and prints one JSON line:
+``{"ok": true}`` or ``{"error": "..."}``. A caller that gets False draws in its own process
+(the replay does), so a failed child costs time, never the file.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
-import pickle
 import subprocess
 import sys
 import threading
+
+import numpy as np
+
+from .rerun_worker import wire
+
+#: the functions of viz.plotting the child may be asked to call
+FUNCTIONS = ("campbell_png",)
+#: the dataclasses of viz.plotting the arguments may hold
+DATACLASSES = ("CampbellLines", "CampbellMark")
 
 #: the folder holding the gear_dynamics_ros package this module belongs to
 PACKAGE_PARENT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -67,15 +77,18 @@ class PngProcess:
         """Hand the figure over; a thread writes it (the child reads once matplotlib is in)."""
         if self.proc is None or self._writer is not None:
             return
-        data = pickle.dumps((function, os.fspath(path), kwargs), protocol=pickle.HIGHEST_PROTOCOL)
-        self._writer = threading.Thread(target=self._send, args=(data,), name="png-process", daemon=True)
+        if function not in FUNCTIONS:
+            raise ValueError(f"{function!r} is not one of the drawing process's functions {FUNCTIONS}")
+        arrays: dict[str, np.ndarray] = {}
+        header = {"function": function, "path": os.fspath(path), "kwargs": _encode(kwargs, arrays)}
+        self._writer = threading.Thread(target=self._send, args=(header, arrays), name="png-process", daemon=True)
         self._writer.start()
 
-    def _send(self, data: bytes) -> None:
+    def _send(self, header: dict, arrays: dict) -> None:
         try:
-            self.proc.stdin.write(data)
+            wire.write_frame(self.proc.stdin, header, arrays)
             self.proc.stdin.close()
-        except OSError:
+        except (OSError, ValueError):
             pass  # it ended early: wait() reports why
 
     def wait(self, timeout: float) -> bool:
@@ -134,12 +147,50 @@ def child_main() -> int:
         from . import plotting
     except ImportError as exc:
         return reply({"error": f"cannot import matplotlib ({exc})"}, 1)
-    data = sys.stdin.buffer.read()
-    if not data:  # the parent needed nothing after all
-        return 0
     try:
-        function, path, kwargs = pickle.loads(data)  # noqa: S301 - from the parent that started this process
-        getattr(plotting, function)(path, **kwargs)
+        frame = wire.read_frame(sys.stdin.buffer)
+        if frame is None:  # the parent needed nothing after all
+            return 0
+        header, arrays = frame
+        if header.get("function") not in FUNCTIONS:
+            raise ValueError(f"{header.get('function')!r} is not one of {FUNCTIONS}")
+        getattr(plotting, header["function"])(header["path"], **_decode(header["kwargs"], arrays, plotting))
     except Exception as exc:  # noqa: BLE001 - reported to the parent, which draws it itself
         return reply({"error": f"{type(exc).__name__}: {exc}"}, 1)
     return reply({"ok": True}, 0)
+
+
+def _encode(value, arrays: dict):
+    """JSON of ``value``: arrays into ``arrays`` by name, the dataclasses of DATACLASSES by
+    name and fields, lists and tuples as lists, dicts with text keys, numbers, text, None."""
+    if isinstance(value, np.ndarray):
+        name = f"a{len(arrays)}"
+        arrays[name] = np.ascontiguousarray(value)
+        return {"array": name}
+    if dataclasses.is_dataclass(value) and type(value).__name__ in DATACLASSES:
+        fields = {f.name: _encode(getattr(value, f.name), arrays) for f in dataclasses.fields(value)}
+        return {"dataclass": type(value).__name__, "fields": fields}
+    if isinstance(value, (list, tuple)):
+        return {"list": [_encode(v, arrays) for v in value]}
+    if isinstance(value, dict):
+        return {"dict": {str(k): _encode(v, arrays) for k, v in value.items()}}
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return {"value": value}
+    raise ValueError(f"the drawing process takes no {type(value).__name__}")
+
+
+def _decode(value: dict, arrays: dict, plotting):
+    if "array" in value:
+        return arrays[value["array"]]
+    if "dataclass" in value:
+        if value["dataclass"] not in DATACLASSES:
+            raise ValueError(f"{value['dataclass']!r} is not one of {DATACLASSES}")
+        fields = {k: _decode(v, arrays, plotting) for k, v in value["fields"].items()}
+        return getattr(plotting, value["dataclass"])(**fields)
+    if "list" in value:
+        return [_decode(v, arrays, plotting) for v in value["list"]]
+    if "dict" in value:
+        return {k: _decode(v, arrays, plotting) for k, v in value["dict"].items()}
+    return value["value"]
