@@ -338,6 +338,7 @@ class OrderTracker:
         self.transition_hz = (cfg.anti_alias_attenuation_db - 7.95) * self.sample_rate_hz / (28.71 * self._half)
         self._step_hz = self.transition_hz / 4.0  # cut-off levels: a quarter of the transition apart
         self._frame = cfg.frame_samples + 2 * self._half
+        self._padded: dict[int, np.ndarray] = {}  # upsampling -> zero-padded spectra (_padded_spectrum)
         self.speed = SpeedTrack(max_gap_s=cfg.max_speed_gap_s)
         self._runs: list[_PendingRun] = []
         # angle-domain samples: index j is at θ = j / S revolutions
@@ -512,9 +513,12 @@ class OrderTracker:
                 x[i, : part.size] = part
                 x[i, part.size :] = 0.0  # zeros after a run's last sample
             spectrum = scipy.fft.rfft(x, axis=1)
+            # the filtered spectrum goes into the low bins of a kept zero-padded buffer: irfft's own
+            # padding (n=) copied it into fresh zeros every call, which cost as much as the transform
+            padded = self._padded_spectrum(u)[: len(group)]
             for i, plan in enumerate(group):
-                spectrum[i] *= self._response(plan[-2], u)
-            y = scipy.fft.irfft(spectrum, n=self._frame * u, axis=1)  # zero-padded: upsampled by u
+                np.multiply(spectrum[i], self._response(plan[-2], u), out=padded[i, : spectrum.shape[1]])
+            y = scipy.fft.irfft(padded, n=self._frame * u, axis=1)  # upsampled by u
             for i, (run, lo, j0, j1, angles, times, t_thin, rev_thin, _level, _u) in enumerate(group):
                 # position of each angle sample on the upsampled frame, from the time table
                 origin = run.start_s + (lo - m) / fs
@@ -523,6 +527,14 @@ class OrderTracker:
         results.sort(key=lambda r: r[0])
         for j0, values, t_thin, rev_thin in _consecutive(results, st):
             self._append(j0, values, t_thin, rev_thin)
+
+    def _padded_spectrum(self, upsampling: int) -> np.ndarray:
+        """(FRAME_BATCH, bins at U x frame) complex buffer whose bins above the frame's stay zero."""
+        buffer = self._padded.get(upsampling)
+        if buffer is None:
+            buffer = np.zeros((FRAME_BATCH, self._frame * upsampling // 2 + 1), dtype=np.complex64)
+            self._padded[upsampling] = buffer
+        return buffer
 
     def _response(self, level: int, upsampling: int) -> np.ndarray:
         c = self.config
