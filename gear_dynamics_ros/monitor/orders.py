@@ -520,10 +520,11 @@ class OrderTracker:
                 np.multiply(spectrum[i], self._response(plan[-2], u), out=padded[i, : spectrum.shape[1]])
             y = scipy.fft.irfft(padded, n=self._frame * u, axis=1)  # upsampled by u
             for i, (run, lo, j0, j1, angles, times, t_thin, rev_thin, _level, _u) in enumerate(group):
-                # position of each angle sample on the upsampled frame, from the time table
+                # position of each angle sample on the upsampled frame, from the time table, less
+                # one (lagrange4's start: the first of the four samples around it)
                 origin = run.start_s + (lo - m) / fs
-                p = np.interp(np.arange(j0, j1, dtype=float), angles * s, (times - origin) * (u * fs))
-                results.append((j0, lagrange4(y[i], p), t_thin, rev_thin))
+                start = np.interp(np.arange(j0, j1, dtype=float), angles * s, (times - origin) * (u * fs) - 1.0)
+                results.append((j0, lagrange4(y[i], start), t_thin, rev_thin))
         results.sort(key=lambda r: r[0])
         for j0, values, t_thin, rev_thin in _consecutive(results, st):
             self._append(j0, values, t_thin, rev_thin)
@@ -710,30 +711,32 @@ def _consecutive(pieces: list[tuple], stride: int) -> list[tuple]:
     return out
 
 
-def lagrange4(y: np.ndarray, position: np.ndarray) -> np.ndarray:
-    """y read at fractional positions by 4-point Lagrange interpolation (exact for cubics).
+def lagrange4(y: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """y read at fractional positions start + 1 by 4-point Lagrange interpolation (exact for cubics).
 
-    In Newton's form on the differences of the four samples around each position, with
-    the operations in place: the resampling's largest cost per output sample."""
-    i = position.astype(np.int64)  # positions are >= 1: truncation is floor
-    mu = (position - i).astype(y.dtype)
-    b = y[i]
-    d1 = b - y[i - 1]  # first, second and third differences from y[i - 1]
-    c = y[i + 1]
+    ``start`` is the position less one: the place of the first of the four samples around
+    each position (>= 0, so truncation is floor). The four are read through shifted views
+    of y with one index array, and the differences in Newton's form are worked in place:
+    the resampling's largest cost per output sample."""
+    i = start.astype(np.int64)
+    mu = np.subtract(start, i, out=np.empty(start.shape, dtype=y.dtype), casting="same_kind")
+    a = y[i]  # y at the position's floor - 1, floor, floor + 1, floor + 2
+    b = y[1:][i]
+    c = y[2:][i]
+    d3 = y[3:][i]
+    d1 = b - a  # first, second and third differences from a
     d2 = c - b
-    d3 = y[i + 2]
     d3 -= c
-    e2 = d3 - d2
+    d3 -= d2  # e2
     d2 -= d1  # e1
-    e2 -= d2  # f
-    # y[i-1] + s d1 + s μ/2 e1 + s μ (μ - 1)/6 f, s = μ + 1, evaluated from the inside out
-    e2 *= mu - 1
-    e2 *= y.dtype.type(1.0 / 3.0)
-    e2 += d2
-    e2 *= mu
-    e2 *= y.dtype.type(0.5)
-    e2 += d1
-    e2 *= mu + 1
-    e2 += b
-    e2 -= d1
-    return e2
+    d3 -= d2  # f
+    # a + s d1 + s μ/2 e1 + s μ (μ - 1)/6 f, s = μ + 1, evaluated from the inside out
+    d3 *= mu - 1
+    d3 *= y.dtype.type(1.0 / 3.0)
+    d3 += d2
+    d3 *= mu
+    d3 *= y.dtype.type(0.5)
+    d3 += d1
+    d3 *= mu + 1
+    d3 += a
+    return d3
