@@ -192,18 +192,25 @@ class Waterfall:
     power_sum: dict = field(default_factory=dict)  # row -> sum of squared peak amplitudes (bins,)
     count: dict = field(default_factory=dict)  # row -> spectra averaged
 
-    def add(self, mesh_frequency_hz: np.ndarray, amplitude: np.ndarray) -> None:
+    def add(self, mesh_frequency_hz: np.ndarray, power: np.ndarray) -> None:
+        """Spectra (squared peak amplitudes, one row each) at these mesh frequencies."""
         ok = np.isfinite(mesh_frequency_hz)
-        rows = np.floor(np.where(ok, mesh_frequency_hz, 0.0) / self.mesh_step_hz).astype(np.int64)
-        for row in np.unique(rows[ok]):  # rows of mesh frequency, not samples
-            sel = ok & (rows == row)
-            power = (amplitude[sel].astype(float) ** 2).sum(axis=0)
-            key = int(row)
-            if key in self.power_sum:
-                self.power_sum[key] = self.power_sum[key] + power
-                self.count[key] += int(sel.sum())
+        rows = np.floor(mesh_frequency_hz[ok] / self.mesh_step_hz).astype(np.int64)
+        power = power[ok]
+        if not rows.size:
+            return
+        # the spectra of one row summed at once (rows of mesh frequency, not samples)
+        order = np.argsort(rows, kind="stable")
+        rows, power = rows[order], power[order]
+        first = np.flatnonzero(np.concatenate([[True], rows[1:] != rows[:-1]]))
+        sums = np.add.reduceat(power, first, axis=0, dtype=float)
+        counts = np.diff(np.append(first, rows.size))
+        for row, total, n in zip(rows[first].tolist(), sums, counts.tolist(), strict=True):
+            if row in self.power_sum:
+                self.power_sum[row] = self.power_sum[row] + total
+                self.count[row] += n
             else:
-                self.power_sum[key], self.count[key] = power, int(sel.sum())
+                self.power_sum[row], self.count[row] = total, n
 
     def image(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(mesh frequency of each row [Hz], frequency of each column [Hz], amplitude (rows, columns))."""
@@ -685,9 +692,13 @@ class OrderTracker:
         ks = ks[: int(np.argmin(ready)) if not ready.all() else ks.size]
         starts = ks * hop - run.first
         x = np.lib.stride_tricks.sliding_window_view(run.samples, wf)[starts] * self._wf_window
-        amplitude = np.abs(scipy.fft.rfft(x, axis=1)) * SIGNAL_DTYPE(2.0 / self._wf_window.sum())
+        spectrum = scipy.fft.rfft(x, axis=1)
+        # squared peak amplitudes from the complex64 parts: no square root to square again
+        power = spectrum.real**2
+        power += spectrum.imag**2
+        power *= SIGNAL_DTYPE((2.0 / self._wf_window.sum()) ** 2)
         mesh = self.mesh_order * self.speed.speed_at(run.start_s + (ks * hop + wf / 2) / fs)
-        self.waterfall.add(mesh, amplitude)
+        self.waterfall.add(mesh, power)
         run.next_waterfall = int(ks[-1]) + 1
 
 
