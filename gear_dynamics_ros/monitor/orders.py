@@ -203,7 +203,7 @@ class Waterfall:
         order = np.argsort(rows, kind="stable")
         rows, power = rows[order], power[order]
         first = np.flatnonzero(np.concatenate([[True], rows[1:] != rows[:-1]]))
-        sums = np.add.reduceat(power, first, axis=0, dtype=float)
+        sums = np.add.reduceat(power.astype(float), first, axis=0)  # (reduceat's dtype= casts slowly)
         counts = np.diff(np.append(first, rows.size))
         for row, total, n in zip(rows[first].tolist(), sums, counts.tolist(), strict=True):
             if row in self.power_sum:
