@@ -85,15 +85,21 @@ def open_client(scheduler: str | None = None, workers: int | None = None, serial
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise ClusterError(f"--workers {n}: needs at least 1")
-    cluster = distributed.LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",  # the scheduler and the workers on the loopback interface only
-        dashboard_address="127.0.0.1:0",  # any free port, loopback only (8787 may be another user's)
-        env=dict(WORKER_ENVIRONMENT),
-        silence_logs=40,  # logging.ERROR: a study's output is its own
-    )
+    import dask
+
+    # the workers' statistical profiler samples every thread's stack every 10 ms whatever the task:
+    # 3-6 % of a core per worker on the replay's listening (docs/performance.md §12); the workers
+    # take the config as it is when their nannies are made
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = distributed.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",  # the scheduler and the workers on the loopback interface only
+            dashboard_address="127.0.0.1:0",  # any free port, loopback only (8787 may be another user's)
+            env=dict(WORKER_ENVIRONMENT),
+            silence_logs=40,  # logging.ERROR: a study's output is its own
+        )
     client = distributed.Client(cluster)
     try:
         yield client
