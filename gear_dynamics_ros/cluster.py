@@ -87,10 +87,17 @@ def open_client(scheduler: str | None = None, workers: int | None = None, serial
         raise ClusterError(f"--workers {n}: needs at least 1")
     import dask
 
-    # the workers' statistical profiler samples every thread's stack every 10 ms whatever the task:
-    # 3-6 % of a core per worker on the replay's listening (docs/performance.md §12); the workers
-    # take the config as it is when their nannies are made
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    # The workers take the config as it is when their nannies are made. Dask's default worker
+    # environment sets MALLOC_TRIM_THRESHOLD_=65536, which (any value does) turns off glibc's
+    # dynamic mmap threshold: every array over 128 kB is then mapped and unmapped, and every
+    # temporary page-faults afresh — the replay's listening took 2.3x the CPU in a worker of
+    # what it takes in one process (docs/performance.md §12). None unsets it. The statistical
+    # profiler samples every thread's stack every 10 ms whatever the task: 3-6 % of a core.
+    settings = {
+        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+        "distributed.worker.profile.enabled": False,
+    }
+    with dask.config.set(settings):
         cluster = distributed.LocalCluster(
             n_workers=n,
             threads_per_worker=1,
