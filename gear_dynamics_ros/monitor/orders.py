@@ -192,18 +192,25 @@ class Waterfall:
     power_sum: dict = field(default_factory=dict)  # row -> sum of squared peak amplitudes (bins,)
     count: dict = field(default_factory=dict)  # row -> spectra averaged
 
-    def add(self, mesh_frequency_hz: np.ndarray, amplitude: np.ndarray) -> None:
+    def add(self, mesh_frequency_hz: np.ndarray, power: np.ndarray) -> None:
+        """Spectra (squared peak amplitudes, one row each) at these mesh frequencies."""
         ok = np.isfinite(mesh_frequency_hz)
-        rows = np.floor(np.where(ok, mesh_frequency_hz, 0.0) / self.mesh_step_hz).astype(np.int64)
-        for row in np.unique(rows[ok]):  # rows of mesh frequency, not samples
-            sel = ok & (rows == row)
-            power = (amplitude[sel].astype(float) ** 2).sum(axis=0)
-            key = int(row)
-            if key in self.power_sum:
-                self.power_sum[key] = self.power_sum[key] + power
-                self.count[key] += int(sel.sum())
+        rows = np.floor(mesh_frequency_hz[ok] / self.mesh_step_hz).astype(np.int64)
+        power = power[ok]
+        if not rows.size:
+            return
+        # the spectra of one row summed at once (rows of mesh frequency, not samples)
+        order = np.argsort(rows, kind="stable")
+        rows, power = rows[order], power[order]
+        first = np.flatnonzero(np.concatenate([[True], rows[1:] != rows[:-1]]))
+        sums = np.add.reduceat(power.astype(float), first, axis=0)  # (reduceat's dtype= casts slowly)
+        counts = np.diff(np.append(first, rows.size))
+        for row, total, n in zip(rows[first].tolist(), sums, counts.tolist(), strict=True):
+            if row in self.power_sum:
+                self.power_sum[row] = self.power_sum[row] + total
+                self.count[row] += n
             else:
-                self.power_sum[key], self.count[key] = power, int(sel.sum())
+                self.power_sum[row], self.count[row] = total, n
 
     def image(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(mesh frequency of each row [Hz], frequency of each column [Hz], amplitude (rows, columns))."""
@@ -338,6 +345,7 @@ class OrderTracker:
         self.transition_hz = (cfg.anti_alias_attenuation_db - 7.95) * self.sample_rate_hz / (28.71 * self._half)
         self._step_hz = self.transition_hz / 4.0  # cut-off levels: a quarter of the transition apart
         self._frame = cfg.frame_samples + 2 * self._half
+        self._padded: dict[int, np.ndarray] = {}  # upsampling -> zero-padded spectra (_padded_spectrum)
         self.speed = SpeedTrack(max_gap_s=cfg.max_speed_gap_s)
         self._runs: list[_PendingRun] = []
         # angle-domain samples: index j is at θ = j / S revolutions
@@ -512,17 +520,29 @@ class OrderTracker:
                 x[i, : part.size] = part
                 x[i, part.size :] = 0.0  # zeros after a run's last sample
             spectrum = scipy.fft.rfft(x, axis=1)
+            # the filtered spectrum goes into the low bins of a kept zero-padded buffer: irfft's own
+            # padding (n=) copied it into fresh zeros every call, which cost as much as the transform
+            padded = self._padded_spectrum(u)[: len(group)]
             for i, plan in enumerate(group):
-                spectrum[i] *= self._response(plan[-2], u)
-            y = scipy.fft.irfft(spectrum, n=self._frame * u, axis=1)  # zero-padded: upsampled by u
+                np.multiply(spectrum[i], self._response(plan[-2], u), out=padded[i, : spectrum.shape[1]])
+            y = scipy.fft.irfft(padded, n=self._frame * u, axis=1)  # upsampled by u
             for i, (run, lo, j0, j1, angles, times, t_thin, rev_thin, _level, _u) in enumerate(group):
-                # position of each angle sample on the upsampled frame, from the time table
+                # position of each angle sample on the upsampled frame, from the time table, less
+                # one (lagrange4's start: the first of the four samples around it)
                 origin = run.start_s + (lo - m) / fs
-                p = np.interp(np.arange(j0, j1, dtype=float), angles * s, (times - origin) * (u * fs))
-                results.append((j0, lagrange4(y[i], p), t_thin, rev_thin))
+                start = np.interp(np.arange(j0, j1, dtype=float), angles * s, (times - origin) * (u * fs) - 1.0)
+                results.append((j0, lagrange4(y[i], start), t_thin, rev_thin))
         results.sort(key=lambda r: r[0])
         for j0, values, t_thin, rev_thin in _consecutive(results, st):
             self._append(j0, values, t_thin, rev_thin)
+
+    def _padded_spectrum(self, upsampling: int) -> np.ndarray:
+        """(FRAME_BATCH, bins at U x frame) complex buffer whose bins above the frame's stay zero."""
+        buffer = self._padded.get(upsampling)
+        if buffer is None:
+            buffer = np.zeros((FRAME_BATCH, self._frame * upsampling // 2 + 1), dtype=np.complex64)
+            self._padded[upsampling] = buffer
+        return buffer
 
     def _response(self, level: int, upsampling: int) -> np.ndarray:
         c = self.config
@@ -672,9 +692,13 @@ class OrderTracker:
         ks = ks[: int(np.argmin(ready)) if not ready.all() else ks.size]
         starts = ks * hop - run.first
         x = np.lib.stride_tricks.sliding_window_view(run.samples, wf)[starts] * self._wf_window
-        amplitude = np.abs(scipy.fft.rfft(x, axis=1)) * SIGNAL_DTYPE(2.0 / self._wf_window.sum())
+        spectrum = scipy.fft.rfft(x, axis=1)
+        # squared peak amplitudes from the complex64 parts: no square root to square again
+        power = spectrum.real**2
+        power += spectrum.imag**2
+        power *= SIGNAL_DTYPE((2.0 / self._wf_window.sum()) ** 2)
         mesh = self.mesh_order * self.speed.speed_at(run.start_s + (ks * hop + wf / 2) / fs)
-        self.waterfall.add(mesh, amplitude)
+        self.waterfall.add(mesh, power)
         run.next_waterfall = int(ks[-1]) + 1
 
 
@@ -698,30 +722,32 @@ def _consecutive(pieces: list[tuple], stride: int) -> list[tuple]:
     return out
 
 
-def lagrange4(y: np.ndarray, position: np.ndarray) -> np.ndarray:
-    """y read at fractional positions by 4-point Lagrange interpolation (exact for cubics).
+def lagrange4(y: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """y read at fractional positions start + 1 by 4-point Lagrange interpolation (exact for cubics).
 
-    In Newton's form on the differences of the four samples around each position, with
-    the operations in place: the resampling's largest cost per output sample."""
-    i = position.astype(np.int64)  # positions are >= 1: truncation is floor
-    mu = (position - i).astype(y.dtype)
-    b = y[i]
-    d1 = b - y[i - 1]  # first, second and third differences from y[i - 1]
-    c = y[i + 1]
+    ``start`` is the position less one: the place of the first of the four samples around
+    each position (>= 0, so truncation is floor). The four are read through shifted views
+    of y with one index array, and the differences in Newton's form are worked in place:
+    the resampling's largest cost per output sample."""
+    i = start.astype(np.int64)
+    mu = np.subtract(start, i, out=np.empty(start.shape, dtype=y.dtype), casting="same_kind")
+    a = y[i]  # y at the position's floor - 1, floor, floor + 1, floor + 2
+    b = y[1:][i]
+    c = y[2:][i]
+    d3 = y[3:][i]
+    d1 = b - a  # first, second and third differences from a
     d2 = c - b
-    d3 = y[i + 2]
     d3 -= c
-    e2 = d3 - d2
+    d3 -= d2  # e2
     d2 -= d1  # e1
-    e2 -= d2  # f
-    # y[i-1] + s d1 + s μ/2 e1 + s μ (μ - 1)/6 f, s = μ + 1, evaluated from the inside out
-    e2 *= mu - 1
-    e2 *= y.dtype.type(1.0 / 3.0)
-    e2 += d2
-    e2 *= mu
-    e2 *= y.dtype.type(0.5)
-    e2 += d1
-    e2 *= mu + 1
-    e2 += b
-    e2 -= d1
-    return e2
+    d3 -= d2  # f
+    # a + s d1 + s μ/2 e1 + s μ (μ - 1)/6 f, s = μ + 1, evaluated from the inside out
+    d3 *= mu - 1
+    d3 *= y.dtype.type(1.0 / 3.0)
+    d3 += d2
+    d3 *= mu
+    d3 *= y.dtype.type(0.5)
+    d3 += d1
+    d3 *= mu + 1
+    d3 += a
+    return d3
