@@ -160,14 +160,17 @@ def test_bad_chunks_never_raise_and_the_summary_is_plain_json(models):
 
 def test_loading_the_listening_modules_leaves_scipy_signal_for_the_first_channel():
     """The node imports the listening modules at start whether or not a channel is configured:
-    scipy.signal and scipy.fft (about 0.6 s of start-up) must load only when a channel is analysed."""
+    scipy.signal and scipy.fft (about 0.6 s of start-up) must load only when a channel is analysed,
+    and the model and the monitor need no scipy at all (scipy.linalg's import is 0.3-0.7 s)."""
     import subprocess
     import sys
 
     code = (
         "import sys\n"
         "import gear_dynamics_ros.monitor.analysis, gear_dynamics_ros.monitor.config, gear_dynamics_ros.monitor.listening\n"
-        "print(sorted(m for m in ('scipy.signal', 'scipy.optimize', 'scipy.ndimage', 'scipy.fft') if m in sys.modules))\n"
+        "import gear_dynamics_ros.model.gearset_model\n"
+        "print(sorted(m for m in ('scipy', 'scipy.linalg', 'scipy.signal', 'scipy.optimize', 'scipy.ndimage', 'scipy.fft')"
+        " if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600).stdout
     assert out.strip() == "[]", out

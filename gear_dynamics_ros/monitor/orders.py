@@ -46,11 +46,13 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import scipy  # scipy.fft and scipy.signal are imported by OrderTracker.__init__ (see there)
 
 from ..model.gearset_model import GearSetModel
 from ..model.kinematics import MEMBERS, SpeedTrack, member_orders
 from .vibration import Run
+
+# scipy.fft and scipy.signal are imported where they are used, not here: the node loads this module
+# at start with or without a channel, and `import scipy` alone is ~30 ms of it (scipy >= 1.15)
 
 WINDOWS = ("hann", "hamming", "blackmanharris", "flattop", "boxcar")
 #: half-width of each window's main lobe in bins (left out of the noise floor)
@@ -223,6 +225,8 @@ class Waterfall:
 
 @lru_cache(maxsize=8)
 def _kaiser(taps: int, attenuation_db: float) -> np.ndarray:
+    import scipy.signal
+
     return np.kaiser(taps, scipy.signal.kaiser_beta(attenuation_db))
 
 
@@ -235,6 +239,8 @@ def _filter_response(
     The kernel: a Kaiser-windowed sinc of 2 half_length U + 1 taps at U f_s (scipy's firwin
     design, written out so that the window is computed once), cut-off level x step_hz,
     gain U at 0 Hz (zero stuffing), centred on sample 0 so that its DFT is real."""
+    import scipy.fft
+
     u = upsampling
     n = np.arange(-half_length * u, half_length * u + 1)
     cutoff = 2.0 * level * step_hz / (u * sample_rate_hz)  # of the upsampled Nyquist frequency
@@ -290,7 +296,7 @@ class OrderTracker:
 
     def __init__(self, model: GearSetModel, member: str, sample_rate_hz: float, config: OrderTrackingConfig | None = None):
         # here, not at module import: the node loads this module at start with or without a channel,
-        # and these two cost ~0.6 s of its start-up; every function that uses them runs after this
+        # and these two cost ~0.6 s of its start-up (the other functions import what they use)
         # Long on purpose: every fixed quantity of the tracking (filters, block geometry, noise bins) derived once, here.
         import scipy.fft
         import scipy.signal
@@ -480,6 +486,8 @@ class OrderTracker:
         return level, upsampling
 
     def _resample(self, frames: list[tuple]) -> None:
+        import scipy.fft
+
         if not frames:
             return
         m, fs, s, st = self._half, self.sample_rate_hz, self.samples_per_rev, self._stride
@@ -592,6 +600,8 @@ class OrderTracker:
         A block is evaluated only if it starts in a later ``min_block_interval_s`` slot of time
         than the last block evaluated (at high speed the blocks come faster than the cut
         curves need them); the others are passed over, not counted as skipped."""
+        import scipy.fft
+
         # Long on purpose: step 3 of the method (module docstring) in order, vectorised over the blocks.
         sb, hop, st = self.block_samples, self.hop, self._stride
         first_block = max(self._next_block, math.ceil(self._first / hop))
@@ -675,6 +685,8 @@ class OrderTracker:
 
     def _waterfall(self, run: _PendingRun, final: bool) -> None:
         """Frequency spectra of the raw samples, back to back, rows by mesh frequency."""
+        import scipy.fft
+
         wf, fs = self.config.waterfall_block, self.sample_rate_hz
         hop = wf
         end = run.first + run.held
