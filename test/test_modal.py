@@ -218,3 +218,24 @@ def test_zero_helix_rigid_case_is_a_planar_model():
     rigid = f2d < 1.0  # the gear-train rotation (numerically ~1e-4 Hz in both)
     assert rigid.sum() == 1 and (f3d < 1.0).sum() == 1
     assert np.allclose(f3d[~rigid], f2d[~rigid], rtol=1e-8)
+
+
+def test_the_eigen_solution_is_the_same_bits_whatever_the_blas_threads():
+    """The node runs one BLAS thread, a test or a notebook the library default: the modes
+    (also of the repeated frequencies, whose basis rounding would turn) must be the same bits,
+    and equal scipy's generalised eigenvalues to rounding."""
+    from threadpoolctl import threadpool_limits
+
+    from gear_dynamics_ros.model.modal import generalized_eigh
+
+    a = GearSetModel.from_file(None).assembly
+    k, m = a.reduced_stiffness, a.reduced_mass
+    k, m = 0.5 * (k + k.T), 0.5 * (m + m.T)
+    with threadpool_limits(limits=2, user_api="blas"):
+        lam2, q2 = generalized_eigh(k, m)
+    with threadpool_limits(limits=1, user_api="blas"):
+        lam1, q1 = generalized_eigh(k, m)
+    np.testing.assert_array_equal(lam1, lam2)
+    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_allclose(lam1, scipy.linalg.eigh(k, m, eigvals_only=True), rtol=0, atol=1e-13 * lam1.max())
+    np.testing.assert_allclose(q1.T @ m @ q1, np.eye(lam1.size), atol=1e-10)
