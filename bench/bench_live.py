@@ -428,7 +428,7 @@ def wait_received(count_file: Path, quiet_s: float = 3.0) -> None:
             last, since = now, time.monotonic()
 
 
-def run_case(ws: Workspace, case: Case, seconds: float, warmup: float, index: int) -> dict:
+def run_case(ws: Workspace, case: Case, seconds: float, warmup: float, index: int, node_params: dict | None = None) -> dict:
     name = f"case{index}"
     ns = f"bench{index}"
     hog = CpuHog(os.cpu_count() or 2) if case.hog else None
@@ -446,6 +446,7 @@ def run_case(ws: Workspace, case: Case, seconds: float, warmup: float, index: in
             )
             if case.chunk:
                 params.update({"sun_speed_topic": "", "speed_chunk_topic": "speed_chunks"})
+            params.update(node_params or {})
             node = NodeProcess(ws, name, params, ns=ns)
             pid, target = node.pid, None
             in_topic = node.topic("speed_chunks" if case.chunk else "sun_speed")
@@ -605,8 +606,23 @@ def main() -> int:
     ap.add_argument("--only", choices=("cases", "startup"), help="run only this part")
     ap.add_argument("--cases", metavar="TEXT", help="run only the cases whose name contains TEXT (e.g. 'chunks')")
     ap.add_argument("--keep", action="store_true", help="keep the temporary directory (logs, MCAP files)")
+    ap.add_argument(
+        "--node-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a node parameter for every node case (YAML value, e.g. speed_batch_window_ms=0); repeatable",
+    )
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args()
+    import yaml
+
+    node_params = {}
+    for item in args.node_param:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            ap.error(f"--node-param: {item!r} is not NAME=VALUE")
+        node_params[name.strip()] = yaml.safe_load(value)
     try:
         import rclpy  # noqa: F401
     except ImportError:
@@ -627,7 +643,7 @@ def main() -> int:
             for i, case in enumerate(default_cases(rates, args.chunk_rate, args.chunk)):
                 if args.cases and args.cases not in case.name:
                     continue
-                r = run_case(ws, case, args.seconds, args.warmup, i)
+                r = run_case(ws, case, args.seconds, args.warmup, i, node_params)
                 results["cases"].append(r)
                 print_row(r)
             by = {(r["target"], r["rate_hz"], r["chunk"], r["hog"]): r for r in results["cases"]}

@@ -33,6 +33,9 @@ gear_dynamics:
     speed_queue_depth: 5000          # messages that wait while the node is busy (5 s at 1 kHz);
                                      # the node takes all that wait in one go; beyond this they are
                                      # lost before the node, and counted (docs/ros.md)
+    speed_batch_window_ms: 4.0       # [ms] a topic's messages are taken once the first has waited
+                                     # this long, as one batch (less CPU per sample at 0.5-1 kHz,
+                                     # at most this much more latency); 0 = each as it comes
     speed_qos_reliability: "reliable"  # "reliable" | "best_effort" (best_effort also hears
                                        # sensor-data publishers)
 

@@ -888,14 +888,15 @@ def test_uncertainty_bands_widen_the_resonances_and_ride_on_the_messages(ros, la
     assert bands_used["file"] == str(bands_file) and len(bands_used["modes"]) == len(rows)
 
 
-def test_the_rest_of_a_queue_is_taken_only_behind_a_message_that_waited():
-    """compat.maybe_more_queued: a first message received under 1 ms ago is taken alone (its
-    queue was empty behind it when the node keeps up); one that waited longer, or one without
-    a reception time (Humble), makes the callback take the rest."""
-    from gear_dynamics_ros.ros.compat import FRESH_MESSAGE_NS, maybe_more_queued
+def test_the_rest_of_a_queue_is_taken_once_the_first_message_is_a_window_old():
+    """compat.coalescing_wait_s: the callback waits until its first message has waited the
+    window since its reception, not longer; without a reception time (Humble) the window
+    counts from the callback; a window of 0 never waits."""
+    from gear_dynamics_ros.ros.compat import coalescing_wait_s
 
     now = 1_800_000_000_000_000_000
-    assert not maybe_more_queued({"received_timestamp": now - FRESH_MESSAGE_NS // 2}, now)
-    assert maybe_more_queued({"received_timestamp": now - FRESH_MESSAGE_NS}, now)
-    assert maybe_more_queued({"received_timestamp": now - 50 * FRESH_MESSAGE_NS}, now)
-    assert maybe_more_queued({"received_timestamp": 0}, now) and maybe_more_queued({}, now)
+    assert coalescing_wait_s({"received_timestamp": now - 1_000_000}, now, 0.004) == pytest.approx(0.003)
+    assert coalescing_wait_s({"received_timestamp": now - 4_000_000}, now, 0.004) == 0.0
+    assert coalescing_wait_s({"received_timestamp": now - 50_000_000}, now, 0.004) == 0.0
+    assert coalescing_wait_s({}, now, 0.004) == coalescing_wait_s({"received_timestamp": 0}, now, 0.004) == 0.004
+    assert coalescing_wait_s({"received_timestamp": now}, now, 0.0) == 0.0

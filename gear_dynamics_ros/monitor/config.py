@@ -99,6 +99,15 @@ def parameter_specs(stagger_default: float, damping_defaults: dict) -> list[Para
             constraints="1 to 100000",
         ),
         P(
+            "speed_batch_window_ms",
+            4.0,
+            "Coalescing window of the speed and vibration inputs [ms]: the node takes a topic's messages once the "
+            "first has waited this long, all at once (fewer, larger batches: less CPU per sample at 0.5-1 kHz, at "
+            "most this much more latency); 0 takes each message as soon as it comes.",
+            read_only=True,
+            constraints="0 to 100",
+        ),
+        P(
             "speed_consistency_tolerance",
             0.02,
             "Relative tolerance of Willis' relation when two non-held members are measured [-].",
@@ -265,6 +274,7 @@ class NodeConfig:
     joint_state_units: str
     speed_qos_reliability: str
     speed_queue_depth: int
+    speed_batch_window_ms: float
     speed_consistency_tolerance: float
     stale_timeout_s: float
     reversible_members: tuple
@@ -371,6 +381,7 @@ def validate_config(values: dict) -> NodeConfig:
     if not 1 <= int(v["speed_queue_depth"]) <= 100000:
         raise ValueError(f"speed_queue_depth: {v['speed_queue_depth']} is out of range (allowed: 1 to 100000)")
     v["speed_queue_depth"] = int(v["speed_queue_depth"])
+    v["speed_batch_window_ms"] = _finite("speed_batch_window_ms", v["speed_batch_window_ms"], low=0.0, high=100.0, low_open=False)
     v["speed_consistency_tolerance"] = _finite("speed_consistency_tolerance", v["speed_consistency_tolerance"], low=0.0, high=1.0)
     v["stale_timeout_s"] = _finite("stale_timeout_s", v["stale_timeout_s"], low=0.0, high=3600.0)
     reversible = []

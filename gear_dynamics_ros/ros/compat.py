@@ -162,34 +162,34 @@ def take_all(subscription, limit: int) -> list[tuple[bytes, dict]]:
     return out
 
 
-#: a first message that waited less than this [ns] in the queue was, most likely, alone there
-FRESH_MESSAGE_NS = 1_000_000
-
-
-def maybe_more_queued(info: dict, now_ns: int) -> bool:
-    """Whether the messages behind a subscription's first one are worth a take: not when the
-    first was received less than FRESH_MESSAGE_NS ago (system clock, as the rmw stamps it),
-    i.e. when the node keeps up. Each take that finds the queue empty costs as much as a
-    message (10 % of the node's Python time at 500 Hz, one message per callback); if one
-    more was queued after all, the executor calls back at once for it: nothing is lost,
-    only that batch is smaller. Without a reception time (Humble): always."""
+def coalescing_wait_s(info: dict, now_ns: int, window_s: float) -> float:
+    """How long a callback waits before it takes the rest of its queue: until its first message
+    has waited ``window_s`` since its reception (system clock, as the rmw stamps it), so that
+    the messages of the window are taken and handled as one batch. Without a reception time
+    (Humble) the window counts from the callback."""
+    if window_s <= 0.0:
+        return 0.0
     received = info.get("received_timestamp") if info else None
-    return not received or now_ns - int(received) >= FRESH_MESSAGE_NS
+    waited_s = (now_ns - int(received)) * 1e-9 if received else 0.0
+    return max(0.0, window_s - waited_s)
 
 
-def subscribe_batches(node, msg_type, topic: str, on_batch, qos, limit: int, callback_group=None):
+def subscribe_batches(node, msg_type, topic: str, on_batch, qos, limit: int, callback_group=None, window_s: float = 0.0):
     """A raw subscription whose callback gets every message waiting: ``on_batch([(payload, info), ...])``.
 
-    The executor takes the first message and calls back; the callback takes the rest that
-    are queued (at most ``limit`` in all) unless the first was fresh (:func:`maybe_more_queued`),
-    so a burst costs one callback, not one per message.
+    The executor takes the first message and calls back; the callback waits until that message
+    is ``window_s`` old (:func:`coalescing_wait_s`), then takes the rest that are queued (at most
+    ``limit`` in all), so a burst, or the messages of one window, cost one callback, not one each.
     """
     holder = []
 
     def first(msg, info):  # (two parameters: rclpy then passes the MessageInfo)
         info = info if isinstance(info, dict) else {}
         batch = [(msg, info)]
-        if holder and maybe_more_queued(info, time.time_ns()):
+        if holder:
+            wait_s = coalescing_wait_s(info, time.time_ns(), window_s)
+            if wait_s > 0.0:
+                time.sleep(wait_s)  # (releases the GIL: the recorders' threads go on meanwhile)
             batch += take_all(holder[0], limit - 1)
         on_batch(batch)
 

@@ -246,6 +246,7 @@ class GearDynamicsNode(Node):
             self._speed_qos,
             limit=self.config.speed_queue_depth,
             callback_group=self._io_group,
+            window_s=self.config.speed_batch_window_ms * 1e-3,
         )
         entry.topic = ros_compat.topic_name(sub, decoder.topic)
         entry.loss.topic = entry.topic
