@@ -401,13 +401,20 @@ def mutated_gear_sets(draw) -> dict:
 
 
 def build_or_refuse(text: str) -> None:
-    """The loader either refuses with GearSetError or gives a gear set the model can use."""
+    """The loader either refuses with GearSetError or gives a gear set the model can use; a
+    section only the forced response needs (transmission_error, damping: `modes` runs
+    without them) is refused with GearSetError when the forced response asks for it."""
     try:
         gs = parse_gearset(text, source="<generated>")
     except GearSetError as exc:
         assert str(exc).startswith("<generated>: ") and "\n" not in str(exc)
         return
-    check_model(GearSetModel(gs))
+    try:
+        check_model(GearSetModel(gs))
+    except GearSetError as exc:
+        message = str(exc)
+        assert message.startswith(("<generated>: transmission_error: missing", "<generated>: damping: missing")), message
+        assert "\n" not in message
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
