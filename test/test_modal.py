@@ -220,10 +220,11 @@ def test_zero_helix_rigid_case_is_a_planar_model():
     assert np.allclose(f3d[~rigid], f2d[~rigid], rtol=1e-8)
 
 
-def test_the_eigen_solution_is_the_same_bits_whatever_the_blas_threads():
-    """The node runs one BLAS thread, a test or a notebook the library default: the modes
-    (also of the repeated frequencies, whose basis rounding would turn) must be the same bits,
-    and equal scipy's generalised eigenvalues to rounding."""
+def test_the_eigen_solution_is_the_same_whatever_the_blas_threads():
+    """The node runs one BLAS thread, a test or a notebook the library default: the modes must
+    be the same to rounding (with the PyPI venv's OpenBLAS 0.3.31 the same bits; 0.3.17, the
+    22.04 floor's, rounds by alignment too), whatever basis a repeated frequency's vectors
+    take, and the eigenvalues equal scipy's generalised ones."""
     from threadpoolctl import threadpool_limits
 
     from gear_dynamics_ros.model.modal import generalized_eigh
@@ -235,7 +236,8 @@ def test_the_eigen_solution_is_the_same_bits_whatever_the_blas_threads():
         lam2, q2 = generalized_eigh(k, m)
     with threadpool_limits(limits=1, user_api="blas"):
         lam1, q1 = generalized_eigh(k, m)
-    np.testing.assert_array_equal(lam1, lam2)
-    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_allclose(lam1, lam2, rtol=0, atol=1e-13 * lam1.max())
+    spectral1, spectral2 = (q1 * lam1) @ q1.T, (q2 * lam2) @ q2.T  # basis-free: q diag(λ) qᵀ
+    np.testing.assert_allclose(spectral1, spectral2, rtol=0, atol=1e-12 * np.abs(spectral1).max())
     np.testing.assert_allclose(lam1, scipy.linalg.eigh(k, m, eigvals_only=True), rtol=0, atol=1e-13 * lam1.max())
     np.testing.assert_allclose(q1.T @ m @ q1, np.eye(lam1.size), atol=1e-10)
