@@ -15,7 +15,9 @@ this) changes the limit at run time; without it nothing changes.
 
 from __future__ import annotations
 
+import contextlib
 import os
+from functools import lru_cache
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 
@@ -31,3 +33,21 @@ def prefer_single_thread() -> str:
         return "BLAS threads: library default (threadpoolctl is not installed)"
     threadpool_limits(limits=1, user_api="blas")
     return "BLAS threads: 1"
+
+
+@lru_cache(maxsize=1)
+def _blas_controller():
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # (a dependency; without it the BLAS threads stay as they are)
+        return None
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """BLAS on one thread for the eigen-solution: OpenBLAS's inverse rounds differently with
+    two threads than with one (4e-16), which turns the vectors of a repeated frequency into
+    another basis of their space and the forces by 3e-12; the node runs one BLAS thread, a
+    test or a notebook the library default, and their results must be the same. 30 µs."""
+    controller = _blas_controller()
+    return controller.limit(limits=1, user_api="blas") if controller is not None else contextlib.nullcontext()

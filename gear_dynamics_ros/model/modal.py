@@ -8,14 +8,13 @@ the modal strain-energy share of every element (docs/model.md, "Mode classificat
 
 from __future__ import annotations
 
-import contextlib
 import json
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
 from .assembly import Assembly, node_dofs
+from .blas import one_blas_thread
 
 #: a mode is rigid when ω² < RIGID_TOLERANCE * ω²_max (numerical noise is ~1e-16 ω²_max)
 RIGID_TOLERANCE = 1e-12
@@ -161,29 +160,11 @@ def generalized_eigh(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarr
             "mass matrix: not positive definite (a node without mass or inertia in a free direction; "
             "give every node a mass and inertia, or hold that direction rigid)"
         ) from None
-    with _one_blas_thread():  # the same bits whatever the caller's BLAS threads (see _one_blas_thread)
+    with one_blas_thread():  # the same modes whatever the caller's BLAS threads (blas.one_blas_thread)
         inverse = np.linalg.inv(lower)
         a = inverse @ k @ inverse.T
         lam, y = np.linalg.eigh(0.5 * (a + a.T))
         return lam, inverse.T @ y
-
-
-@lru_cache(maxsize=1)
-def _blas_controller():
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # (a dependency; without it the BLAS threads stay as they are)
-        return None
-    return ThreadpoolController()
-
-
-def _one_blas_thread():
-    """BLAS on one thread for the eigen-solution: OpenBLAS's inverse rounds differently with
-    two threads than with one (4e-16), which turns the vectors of a repeated frequency into
-    another basis of their space and the forces by 3e-12; the node runs one BLAS thread, a
-    test or a notebook the library default, and their results must be the same. 30 µs."""
-    controller = _blas_controller()
-    return controller.limit(limits=1, user_api="blas") if controller is not None else contextlib.nullcontext()
 
 
 def run_modal(assembly: Assembly) -> ModalResult:
