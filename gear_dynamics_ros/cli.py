@@ -15,9 +15,9 @@ with status 2 and one line saying what is wrong.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
+import os
 import re
 import sys
 
@@ -101,12 +101,33 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _terminal_columns() -> int:
+    """What shutil.get_terminal_size() says, without importing shutil (see _Parser)."""
+    try:
+        columns = int(os.environ.get("COLUMNS", "0"))
+    except ValueError:
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns or 80
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with the help width found here: argparse asks shutil for it at every
+    add_argument(), and shutil's import (bz2, lzma, fnmatch) is 5-13 ms of every start
+    (docs/performance.md, "Start-up"). The subcommands' parsers are of this class too."""
+
+    def _get_formatter(self):
+        return self.formatter_class(prog=self.prog, width=_terminal_columns() - 2)
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line; the options of ``replay`` and ``recover`` are added only when ``command``
     is that one (they need their modules, numpy and the bag readers)."""
-    parser = argparse.ArgumentParser(
-        prog="gear-dynamics", description="Double-helical planetary gear dynamics (Sondkar & Kahraman 2013)."
-    )
+    parser = _Parser(prog="gear-dynamics", description="Double-helical planetary gear dynamics (Sondkar & Kahraman 2013).")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("modes", help="natural frequencies and mode types")
@@ -195,6 +216,8 @@ def cmd_modes(args) -> int:
     model = load_model(args)
     modal = model.run_modal()
     if args.json:
+        import json
+
         json.dump(modal.as_dict(), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
@@ -212,6 +235,8 @@ def cmd_response(args) -> int:
     staggers = args.stagger or [None]
     responses = model.run_forced_responses(grid, staggers)
     if args.json:
+        import json
+
         if len(responses) == 1:
             json.dump(responses[0].as_dict(), sys.stdout)
         else:
@@ -249,6 +274,8 @@ def cmd_campbell(args) -> int:
     model = load_model(args)
     campbell = model.run_campbell(member=args.member, stagger=args.stagger)
     if args.json:
+        import json
+
         json.dump({"member": campbell.member, "crossings": campbell.crossings()}, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
@@ -272,9 +299,10 @@ def main(argv: list[str] | None = None) -> int:
     args, rest = parser.parse_known_args(argv)  # the studies' commands parse the rest themselves
 
     from .model.blas import prefer_single_thread
-    from .model.gearset_file import GearSetError  # imports numpy, so its BLAS is loaded for the limit
 
-    prefer_single_thread()
+    prefer_single_thread()  # before numpy's import: then the environment sets it, at no cost
+    from .model.gearset_file import GearSetError
+
     _show_warnings()
     if args.command in STUDY_COMMANDS:
         from .studies.commands import main as study_main

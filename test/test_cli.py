@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -35,6 +36,44 @@ def test_modes_json_has_the_documented_fields(example):
             assert key in entry
         assert entry["frequency_hz"] == pytest.approx(group.frequency_hz)
         assert entry["type"] == group.type
+
+
+def test_the_gear_set_hash_is_that_of_the_file_bytes(example):
+    """The hash is computed when first asked for (start-up), from the bytes the loader read."""
+    import hashlib
+
+    from gear_dynamics_ros.model.gearset_file import example_path
+
+    expected = hashlib.sha256(example_path().read_bytes()).hexdigest()
+    assert example.gearset.sha256 == expected
+    assert example.gearset.with_stagger(1.0).sha256 == expected
+    assert json.loads(run_cli("modes", "--json").stdout)["gearset_sha256"] == expected
+
+
+def test_modes_starts_without_the_modules_it_does_not_need():
+    """`gear-dynamics modes` (start-up target <= 0.6 s, docs/performance.md): BLAS limited to
+    one thread by the environment before numpy loads (no threadpoolctl), and none of scipy,
+    shutil (argparse's help width), hashlib (the file's hash until asked), difflib or json."""
+    code = (
+        "import io, contextlib, os, sys\n"
+        "from gear_dynamics_ros.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        "    assert main(['modes']) == 0\n"
+        "assert 'sequentially-phased' in out.getvalue()\n"
+        "print(os.environ.get('OPENBLAS_NUM_THREADS'), sorted(m for m in ('scipy', 'threadpoolctl', 'shutil', "
+        "'hashlib', 'difflib', 'json') if m in sys.modules))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "[]"], proc.stdout
+
+
+def test_a_users_blas_threads_are_kept():
+    code = "import os; from gear_dynamics_ros.model.blas import prefer_single_thread as p; print(p())"
+    env = {**{k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}, "OMP_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env, check=True)
+    assert out.stdout.strip() == "BLAS threads as set by OMP_NUM_THREADS=2"
 
 
 def test_modes_table_lists_every_group(example):

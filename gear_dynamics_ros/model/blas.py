@@ -17,21 +17,36 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from functools import lru_cache
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 
+#: True once this process's BLAS is known to run one thread for good (see one_blas_thread)
+_single_thread = False
+
 
 def prefer_single_thread() -> str:
-    """Limit BLAS to one thread unless an environment variable says otherwise; returns what was done."""
+    """Limit BLAS to one thread unless an environment variable says otherwise; returns what was done.
+
+    Before numpy is imported the limit is the environment variables, which the BLAS reads when
+    it loads (and which the process's children inherit); after, threadpoolctl sets it at run
+    time (its import and library scan are ~15 ms of a command's start: docs/performance.md)."""
+    global _single_thread
     chosen = [v for v in THREAD_VARIABLES if os.environ.get(v)]
     if chosen:
+        _single_thread = all(os.environ.get(v, "1") == "1" for v in chosen)
         return f"BLAS threads as set by {chosen[0]}={os.environ[chosen[0]]}"
+    if "numpy" not in sys.modules:
+        os.environ.update(dict.fromkeys(THREAD_VARIABLES, "1"))
+        _single_thread = True
+        return "BLAS threads: 1"
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:
         return "BLAS threads: library default (threadpoolctl is not installed)"
     threadpool_limits(limits=1, user_api="blas")
+    _single_thread = True
     return "BLAS threads: 1"
 
 
@@ -48,6 +63,9 @@ def one_blas_thread():
     """BLAS on one thread for the eigen-solution: OpenBLAS's inverse rounds differently with
     two threads than with one (4e-16), which turns the vectors of a repeated frequency into
     another basis of their space and the forces by 3e-12; the node runs one BLAS thread, a
-    test or a notebook the library default, and their results must be the same. 30 µs."""
+    test or a notebook the library default, and their results must be the same. 30 µs, or
+    nothing where prefer_single_thread() already made the whole process one thread."""
+    if _single_thread:
+        return contextlib.nullcontext()
     controller = _blas_controller()
     return controller.limit(limits=1, user_api="blas") if controller is not None else contextlib.nullcontext()

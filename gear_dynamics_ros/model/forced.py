@@ -18,7 +18,6 @@ matrix products of size (frequencies x modes) x (modes x meshes) per harmonic.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -298,6 +297,8 @@ class ForcedResponse:
         """JSON (``.json``) or CSV (any other suffix): one column per mesh, newtons."""
         path = str(path)
         if path.endswith(".json"):
+            import json  # here: the model imports nothing it does not compute with (start-up)
+
             with open(path, "w", encoding="utf-8") as f:
                 json.dump(self.as_dict(), f)
             return

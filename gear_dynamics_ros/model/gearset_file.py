@@ -16,8 +16,6 @@ pint (no expression evaluation of file text: ``10**10**10 kg`` is refused, not c
 
 from __future__ import annotations
 
-import difflib
-import hashlib
 import logging
 import math
 import os
@@ -322,6 +320,8 @@ class _Reader:
         unknown = [k for k in data if k not in allowed]
         if unknown:
             key = unknown[0]
+            import difflib  # only for a mistake (start-up)
+
             close = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.5)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             raise GearSetError(self.at(key), f"unknown key{hint} (allowed here: {', '.join(sorted(allowed))})")
@@ -396,6 +396,8 @@ class _Reader:
         raw = self.data[key]
         text = str(raw).strip().lower() if isinstance(raw, str) else None
         if text not in options:
+            import difflib
+
             close = difflib.get_close_matches(text, options, n=1, cutoff=0.4) if text else []
             hint = f"; did you mean '{close[0]}'?" if close else _yaml_hint(raw)
             raise GearSetError(field, f"{_show(raw)} is not allowed (allowed: {', '.join(options)}){hint}")
@@ -746,7 +748,6 @@ def parse_gearset(data_bytes: bytes | str, source: str = "<string>", overrides: 
         data_bytes = data_bytes.encode("utf-8", errors="surrogatepass")
     if len(data_bytes) > MAX_FILE_BYTES:
         raise GearSetError("", f"larger than {MAX_FILE_BYTES} bytes (1 MiB), far more than a gear-set file needs", source)
-    digest = hashlib.sha256(data_bytes).hexdigest()
     try:
         data = _load_yaml(data_bytes)
     except GearSetError as exc:
@@ -766,7 +767,7 @@ def parse_gearset(data_bytes: bytes | str, source: str = "<string>", overrides: 
     for key, value in (overrides or {}).items():
         _set_dotted(data, key, value)
     try:
-        return _resolve(data, source, digest)
+        return _resolve(data, source, data_bytes)
     except GearSetError as exc:
         raise exc.with_source(source) from None
     except RecursionError:  # a self-referencing alias (&a [*a]) shown in a message
@@ -1170,7 +1171,7 @@ def _check_pin_radius(pin, pin_given, base, carrier, ring, geo, transverse_press
         )
 
 
-def _resolve(data: dict, source: str, digest: str) -> GearSet:
+def _resolve(data: dict, source: str, source_bytes: bytes) -> GearSet:
     """The GearSet a file describes: each section read by its own function below, in file order."""
     top = _Reader(data, "", TOP_KEYS)
     name = top.text("name")
@@ -1189,7 +1190,7 @@ def _resolve(data: dict, source: str, digest: str) -> GearSet:
     gearset = GearSet(
         name=name,
         source=source,
-        sha256=digest,
+        source_bytes=source_bytes,
         planet_angles=angles,
         sun_teeth=teeth["sun"],
         planet_teeth=teeth["planet"],

@@ -8,7 +8,6 @@ the modal strain-energy share of every element (docs/model.md, "Mode classificat
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,6 +98,8 @@ class ModalResult:
         """Write the mode table as JSON (``.json``) or CSV (any other suffix)."""
         path = str(path)
         if path.endswith(".json"):
+            import json  # here: the model imports nothing it does not compute with (start-up)
+
             with open(path, "w", encoding="utf-8") as f:
                 json.dump(self.as_dict(), f, indent=2)
             return

@@ -11,6 +11,7 @@ quantity, spelled out in words.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -188,7 +189,8 @@ class GearSet:
 
     name: str
     source: str  # file path or "<built-in>"
-    sha256: str  # hash of the file bytes it was read from
+    #: the file's bytes as read (its hash is :attr:`sha256`); not part of the gear set's equality
+    source_bytes: bytes = field(repr=False, compare=False)
     planet_angles: np.ndarray  # rad, α_pi, α_p1 = 0 by convention of the phasing (Eq. 18)
     sun_teeth: int
     planet_teeth: int
@@ -220,6 +222,14 @@ class GearSet:
     options: Options = field(default_factory=Options)
     #: the file's ``uncertainty:`` block (the model ignores it; studies/ propagates it)
     uncertainty: tuple[ParameterUncertainty, ...] = ()
+
+    @cached_property
+    def sha256(self) -> str:
+        """SHA-256 of the file bytes it was read from, computed when first asked for: hashlib
+        (OpenSSL) is ~10 ms of a start that `gear-dynamics modes` does not need."""
+        import hashlib
+
+        return hashlib.sha256(self.source_bytes).hexdigest()
 
     @property
     def n_planets(self) -> int:
