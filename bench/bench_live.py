@@ -428,6 +428,19 @@ def wait_received(count_file: Path, quiet_s: float = 3.0) -> None:
             last, since = now, time.monotonic()
 
 
+def parse_node_params(ap: argparse.ArgumentParser, items: list[str]) -> dict:
+    """--node-param NAME=VALUE items as a dict of YAML values."""
+    import yaml
+
+    node_params = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            ap.error(f"--node-param: {item!r} is not NAME=VALUE")
+        node_params[name.strip()] = yaml.safe_load(value)
+    return node_params
+
+
 def run_case(ws: Workspace, case: Case, seconds: float, warmup: float, index: int, node_params: dict | None = None) -> dict:
     name = f"case{index}"
     ns = f"bench{index}"
@@ -615,14 +628,7 @@ def main() -> int:
     )
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = ap.parse_args()
-    import yaml
-
-    node_params = {}
-    for item in args.node_param:
-        name, sep, value = item.partition("=")
-        if not sep or not name:
-            ap.error(f"--node-param: {item!r} is not NAME=VALUE")
-        node_params[name.strip()] = yaml.safe_load(value)
+    node_params = parse_node_params(ap, args.node_param)
     try:
         import rclpy  # noqa: F401
     except ImportError:

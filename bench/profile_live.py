@@ -69,18 +69,22 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--py-spy", default=str(Path(__file__).resolve().parents[1] / ".venv" / "bin" / "py-spy"))
     ap.add_argument("--raw", help="keep py-spy's raw output here")
+    ap.add_argument("--node-param", action="append", default=[], metavar="NAME=VALUE", help="a node parameter (repeatable)")
+    ap.add_argument("--all-samples", action="store_true", help="sample every thread on or off the GIL (no --gil)")
     args = ap.parse_args()
+    node_params = live.parse_node_params(ap, args.node_param)
     ws = live.Workspace.create()
     raw = Path(args.raw) if args.raw else ws.tmp / "profile.txt"
     try:
-        node = live.NodeProcess(ws, "profiled", {"mcap_enabled": True, "rerun_mode": "save"})
+        node = live.NodeProcess(ws, "profiled", {"mcap_enabled": True, "rerun_mode": "save", **node_params})
         receiver = live._child(
             ws, "_receive", node.topic("resonance_status"), "status", str(ws.tmp / "rx.npz"), stdout=subprocess.PIPE
         )
         receiver.stdout.readline()
         publisher = live.start_publisher(ws, node.topic("sun_speed"), args.rate, args.seconds + 8.0, 0.0, ws.tmp / "tx.npz")
         time.sleep(3.0 + 2.0)  # discovery, the publisher's start, a warm-up
-        cmd = [args.py_spy, "record", "-r", "500", "-f", "raw", "--threads", "--gil", "-d", str(int(args.seconds))]
+        cmd = [args.py_spy, "record", "-r", "500", "-f", "raw", "--threads", *([] if args.all_samples else ["--gil"])]
+        cmd += ["-d", str(int(args.seconds))]
         spy = subprocess.run([*cmd, "-o", str(raw), "--pid", str(node.pid)], capture_output=True, text=True, check=False)
         if spy.returncode != 0:
             print(f"py-spy failed: {spy.stderr.strip()}", file=sys.stderr)

@@ -31,7 +31,7 @@ def member_speeds(sun_teeth: int, ring_teeth: int, held: str, known: str, speed)
     if held == known:
         raise ValueError(f"the measured member {known!r} is the held member: its speed is zero by definition")
     speed = np.asarray(speed, dtype=float)
-    zero = np.zeros_like(speed)
+    zero = np.zeros(speed.shape)
     zs, zr = sun_teeth, ring_teeth
     if held == "carrier":
         # Z_s Ω_s = -Z_r Ω_r

@@ -111,7 +111,7 @@ class SamplePath:
     def take(self, batch: SampleBatch, now_mono: float) -> BatchResult:
         judged = self.fusion.judge(batch.values, now_mono, batch.reasons)
         self.counts.add_reasons(judged.reasons)
-        ok = np.flatnonzero(judged.accepted)
+        ok = np.asarray(judged.accepted).reshape(-1).nonzero()[0]
         a = self.analysis
         stamp_ns = np.asarray(batch.stamp_ns, dtype=np.int64)[ok]
         ev = a.monitor.evaluate(judged.mesh_frequency_hz[ok])

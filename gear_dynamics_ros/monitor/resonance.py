@@ -159,8 +159,10 @@ class ResonanceMonitor:
         low_sorted = self.band_low_hz[self._by_low]
         n = low_sorted.size
         k = np.searchsorted(low_sorted, f, side="right")  # bands whose lower edge is at or below f
-        below = np.clip(k - 1, 0, n - 1)
-        above = np.clip(k, 0, n - 1)
+        # (np.minimum/np.maximum: np.clip's Python wrapper costs ~10x the ufuncs on the node's
+        # one-sample batches, docs/performance.md "Where the GIL goes")
+        below = np.minimum(np.maximum(k - 1, 0), n - 1)
+        above = np.minimum(k, n - 1)
         reach = self._reach[below]
         inside = (k > 0) & (reach >= f)
         m_below = np.where(k > 0, 100.0 * (f / reach - 1.0), np.inf)
@@ -188,8 +190,8 @@ class ResonanceMonitor:
         index, margin, in_band = self._nearest(f)
         margin_to_nominal = 100.0 * (f / self.critical_hz[index] - 1.0)
         position = self._grid_position(f)  # linear interpolation between its neighbours
-        below = np.clip(position.astype(np.int64), 0, len(self.grid_hz) - 2)
-        w = np.clip(position - below, 0.0, 1.0)
+        below = np.minimum(np.maximum(position.astype(np.int64), 0), len(self.grid_hz) - 2)
+        w = np.minimum(np.maximum(position - below, 0.0), 1.0)
         force = (1.0 - w) * self.grid_force_n[below] + w * self.grid_force_n[below + 1]
         mesh = self.grid_mesh[np.where(w < 0.5, below, below + 1)]
         beyond = f > self.grid_hz[-1]

@@ -62,7 +62,12 @@ def value_reject_reasons(cfg: NodeConfig, model: GearSetModel, member: str, rad_
             zero = f < ZERO_MESH_FREQUENCY_HZ
             conditions = [nan, inf, fast, negative, zero]
             reasons = ["nan", "infinite", "too_fast", "negative", "zero"]
-    return np.select(conditions, reasons, default="")
+    # the first condition that holds names the reason (np.select's rule, without its cost on the
+    # node's one-sample batches): the code of each value, then the names by index
+    code = np.zeros(v.shape, dtype=np.intp)
+    for number in range(len(conditions), 0, -1):
+        code[conditions[number - 1]] = number
+    return np.array(["", *reasons], dtype="<U20")[code]
 
 
 def willis_residuals(sun_teeth: int, ring_teeth: int, speeds: dict) -> np.ndarray:
@@ -161,10 +166,11 @@ class SpeedFusion:
         members = [m for m in MEMBERS if m in values]
         arrays = {m: np.asarray(values[m], dtype=float).reshape(-1) for m in members}
         n = arrays[members[0]].size
-        reasons = np.full(n, "", dtype="<U20") if reasons is None else np.asarray(reasons, dtype="<U20")
+        given = None if reasons is None else np.asarray(reasons, dtype="<U20")
         for m in members:
             r = value_reject_reasons(self.cfg, self.model, m, arrays[m])
-            reasons = np.where(reasons == "", r, reasons)
+            given = r if given is None else np.where(given == "", r, given)
+        reasons = given
         own = [m for m in members if m != held]
         measured = [m for m in MEMBERS if m in members or (m in self.latest and m != held and self._recent(m, now_mono))]
         if not own:
@@ -190,7 +196,7 @@ class SpeedFusion:
         if too_fast.any() or zero.any():  # (rare: string arrays are built only then)
             reasons = np.where(too_fast, "too_fast", np.where(zero, "zero", reasons))
             ok &= ~(too_fast | zero)
-        accepted = np.flatnonzero(ok)
+        accepted = ok.nonzero()[0]
         if accepted.size:
             for m in own:
                 self.latest[m] = (float(arrays[m][accepted[-1]]), now_mono)

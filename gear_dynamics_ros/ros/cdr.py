@@ -126,7 +126,10 @@ class StatusEncoder:
             return []
         ev = statuses.evaluation
         key = ev.resonance_index.astype(np.int64) * len(self.mesh_names) + ev.mesh_index
-        distinct, inverse = np.unique(key, return_inverse=True)
+        if n == 1:  # the node's per-message batches: np.unique is the costliest call of the encoding
+            distinct, inverse = key, np.zeros(1, dtype=np.intp)
+        else:
+            distinct, inverse = np.unique(key, return_inverse=True)
         sec, nanosec = np.divmod(statuses.stamp_ns.astype(np.int64), 1_000_000_000)
         columns = {
             "sec": sec,
@@ -144,7 +147,7 @@ class StatusEncoder:
         out: list[bytes] = [b""] * n
         measured = tuple(statuses.measured)
         for j, k in enumerate(distinct.tolist()):  # the distinct (mode, mesh) pairs of the batch: a few
-            rows = np.flatnonzero(inverse == j)
+            rows = (inverse == j).nonzero()[0]
             dtype, template = self._layout(measured, k // len(self.mesh_names), k % len(self.mesh_names))
             buffer = bytearray(template * rows.size)  # (a copy of a structured array would not keep the gaps)
             block = np.frombuffer(buffer, dtype=dtype)
