@@ -3,7 +3,8 @@
 A thin ROS adapter over :class:`gear_dynamics_ros.recording.mcap_log.Rosbag2McapWriter`
 (which knows nothing of ROS): ``on_serialized`` queues a batch of payloads of one topic as
 one item (the node hands over everything it took or published in one callback); a writer
-thread writes them (``Rosbag2McapWriter.write_many`` where the writer has it, else one
+thread, which wakes every HAND_OVER_S (not at every item: at 500 Hz that was 1,000 wake-ups
+and GIL hand-overs a second, each taken from the node's thread), writes them (``Rosbag2McapWriter.write_many`` where the writer has it, else one
 ``write`` each: :func:`write_many`), closing chunks on time. ``on_message`` does the same
 for one rclpy message (``rclpy.serialization.serialize_message``). Loaded by the node's
 recorder loading when the parameter ``mcap_enabled`` is true (:func:`create_recorder`).
@@ -14,9 +15,9 @@ from __future__ import annotations
 import atexit
 import dataclasses
 import os
-import queue
 import threading
 import weakref
+from collections import deque
 from collections.abc import Callable, Mapping
 
 from ..model.gearset_file import example_path
@@ -32,6 +33,8 @@ from ..recording.mcap_log import (
 
 _CLOSE = object()
 _METADATA = object()
+#: how often the writer thread takes what was queued [s]; it wakes sooner when half the queue is full
+HAND_OVER_S = 0.02
 
 
 def write_many(writer: Rosbag2McapWriter, topic: str, payloads, log_times_ns, publish_times_ns=None) -> int:
@@ -48,7 +51,8 @@ class McapRecorder:
 
     ``threaded=True`` (default): the callback serializes the message (the CDR bytes are taken
     at once, so the node may reuse its message objects) and hands it to a writer thread
-    through a ``queue.SimpleQueue`` (reentrant: safe even from a signal handler); beyond
+    through a deque that it empties every HAND_OVER_S (``deque.append`` is atomic: safe even
+    from a signal handler, which never touches the thread's wake-up event); beyond
     ``queue_size`` queued messages a message is dropped and counted, the callback never
     blocks. The writer thread closes chunks on time even when no message comes.
     ``threaded=False``: everything in the caller's thread (call :meth:`poll` from a timer).
@@ -79,10 +83,11 @@ class McapRecorder:
         self._queued = 0  # messages in the queue (batches count their payloads)
         self._queued_lock = threading.Lock()
         self._reported_types: set[str] = set()
-        self._queue: queue.SimpleQueue | None = None
+        self._queue: deque | None = None
+        self._wake = threading.Event()  # set when half the queue is full (never from close: see above)
         self._thread: threading.Thread | None = None
         if threaded and self.writer.healthy:
-            self._queue = queue.SimpleQueue()
+            self._queue = deque()
             self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
             self._thread.start()
         # a recorder the program forgot to close is closed at interpreter exit (the writer
@@ -179,7 +184,10 @@ class McapRecorder:
                 self._queue_dropped += n
                 return 0
             self._queued += n
-        self._queue.put(item)
+            filling = self._queued > self.queue_size // 2
+        self._queue.append(item)
+        if filling:
+            self._wake.set()
         return n
 
     def on_metadata(self, name: str, data: Mapping[str, str]) -> bool:
@@ -190,7 +198,7 @@ class McapRecorder:
             return False
         if self._queue is None:
             return self.writer.add_metadata(name, data)
-        self._queue.put((_METADATA, name, dict(data)))  # never dropped (rare, small)
+        self._queue.append((_METADATA, name, dict(data)))  # never dropped (rare, small)
         return True
 
     def poll(self) -> None:
@@ -206,7 +214,7 @@ class McapRecorder:
         if not self._closing:
             self._closing = True
             if self._queue is not None:
-                self._queue.put(_CLOSE)
+                self._queue.append(_CLOSE)  # the thread sees it within HAND_OVER_S
             atexit.unregister(self._close_at_exit)
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout)
@@ -245,26 +253,31 @@ class McapRecorder:
             return 0
 
     def _run(self) -> None:
-        q = self._queue
+        pending = self._queue
         writer = self.writer
-        while True:
+        closing = False
+        while not closing:
+            due = writer.flush_due_in()
+            self._wake.wait(HAND_OVER_S if due is None else min(HAND_OVER_S, max(due, 0.0)))
+            self._wake.clear()
+            while pending and not closing:
+                item = pending.popleft()
+                closing = item is _CLOSE
+                try:
+                    if closing:
+                        pass
+                    elif item[0] is _METADATA:
+                        writer.add_metadata(item[1], item[2])
+                    else:
+                        with self._queued_lock:
+                            self._queued -= len(item[2])
+                        self._write(item)
+                except Exception as exc:  # noqa: BLE001 - the writer thread must outlive any single failure
+                    self._failed_messages += 1
+                    self._report_bad("(writer thread)", None, exc)
             try:
-                item = q.get(timeout=writer.flush_due_in())
-            except queue.Empty:
-                item = None
-            if item is _CLOSE:
-                break
-            try:
-                if item is None:
-                    pass
-                elif item[0] is _METADATA:
-                    writer.add_metadata(item[1], item[2])
-                else:
-                    with self._queued_lock:
-                        self._queued -= len(item[2])
-                    self._write(item)
                 writer.maybe_flush()
-            except Exception as exc:  # noqa: BLE001 - the writer thread must outlive any single failure
+            except Exception as exc:  # noqa: BLE001 - as above
                 self._failed_messages += 1
                 self._report_bad("(writer thread)", None, exc)
         writer.close()
