@@ -397,6 +397,21 @@ def test_rejected_samples_give_no_status_are_counted_and_diagnostics_go_stale(ro
     stop_cleanly(node, signal.SIGTERM)
 
 
+def test_an_incompatible_speed_publisher_is_reported_and_the_publishers_carry_no_event_handlers(ros, launch):
+    """The speed subscription keeps rclpy's incompatible-QoS warning; the node's publishers are
+    created without theirs (docs/ros.md, "QoS events": a subscriber reports the mismatch itself),
+    so a peer that asks resonance_status for more than it offers gets no warning from the node."""
+    node = launch()
+    best_effort = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.BEST_EFFORT)
+    transient = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    ros.node.create_publisher(Float64, topic("sun_speed"), best_effort)  # the node's subscription is reliable
+    ros.collect(ResonanceStatus, topic("resonance_status"), transient)  # the node publishes volatile
+    assert ros.spin_until(lambda: "offering incompatible QoS" in node.output(), WAIT, while_alive=node), node.output()
+    assert "sun_speed" in next(line for line in node.output().splitlines() if "offering incompatible QoS" in line)
+    assert "requesting incompatible QoS" not in node.output()
+    stop_cleanly(node, signal.SIGTERM)
+
+
 def test_joint_state_and_two_measured_members(ros, launch, paper):
     node = launch(
         params={"joint_state_topic": "joint_states", "ring_speed_topic": "ring_speed", "stale_timeout_s": 20.0},

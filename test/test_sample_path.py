@@ -147,4 +147,9 @@ def test_losses_are_counted_from_sequence_numbers_per_publisher_or_interleaved()
     by_gid = LossCounter("/t")  # with GIDs (Kilted)
     assert take(by_gid, [1, 2, 3], [b"a"] * 3) == 0 and take(by_gid, [1, 5], [b"b", b"a"]) == 1
     assert by_gid.as_dict()["detection"] == "publication sequence numbers"
+    # a message at a time (the node at per-message rates) counts as the same messages in one batch
+    for seq in ([5, 6, 7, 9, 12, 13, 3, 4, 8], [1, 1, 2, 5]):
+        batch, singles = LossCounter("/b"), LossCounter("/s")
+        take(batch, seq, [b"a"] * len(seq))
+        assert sum(take(singles, [v], [b"a"]) for v in seq) == batch.lost_messages > 0
     assert LossCounter("/c", chunked=True).as_dict()["detection"] == "chunk sequence and stamps"

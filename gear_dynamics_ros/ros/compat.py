@@ -26,6 +26,9 @@ few places where the distributions behave differently go through this module:
   ``received_timestamp`` on all three; ``publication_sequence_number`` and
   ``reception_sequence_number`` from Iron on; ``publisher_gid`` from Kilted on), or None
   when the queue is empty. :func:`message_info_arrays` reads those fields where present.
+- Publishers without rclpy's default QoS-event handlers: ``PublisherEventCallbacks(
+  use_default_callbacks=False)``, in ``rclpy.qos_event`` on Humble and ``rclpy.event_handler``
+  from Iron on (:func:`create_quiet_publisher`).
 
 rclpy APIs used here: rclpy.init, rclpy.ok, rclpy.try_shutdown, rclpy.signals.SignalHandlerOptions,
 rclpy.executors.ExternalShutdownException, Publisher.topic_name, Subscription.topic_name,
@@ -121,6 +124,21 @@ def drain(executor, timeout_s: float = 10.0) -> None:
                 task.exception()
             except Exception:  # noqa: BLE001 - cancelled, or an rclpy without exception()
                 pass
+
+
+def create_quiet_publisher(node, msg_type, topic: str, qos):
+    """``create_publisher`` without rclpy's default QoS-event handlers.
+
+    Each default handler (offered incompatible QoS; incompatible type from Jazzy on) is a
+    Waitable that the executor adds to its wait set and asks about at every wake-up: ~13 µs
+    each here, ~100 µs per speed message for the node's publishers at 500 Hz (docs/ros.md,
+    "QoS events"). A subscriber with incompatible QoS still says so on its side (rclpy,
+    rclcpp and ``ros2 topic echo`` warn "offering incompatible QoS")."""
+    try:
+        from rclpy.event_handler import PublisherEventCallbacks  # Iron and newer
+    except ImportError:  # Humble
+        from rclpy.qos_event import PublisherEventCallbacks
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
 
 def supports_message_info() -> bool:

@@ -356,9 +356,11 @@ class LossCounter:
 
     def _gaps(self, s: np.ndarray, key) -> int:
         """Lost messages of one publisher: steps of more than one; a step back (a restarted publisher) starts again."""
-        previous = np.concatenate([[self._expected.get(key, s[0]) - 1], s[:-1]])
-        step = s - previous
+        expected = self._expected.get(key, int(s[0]))
         self._expected[key] = int(s[-1]) + 1
+        if s.size == 1:  # a message at a time (the node at per-message rates): the same rule in ints
+            return max(int(s[0]) - expected, 0)
+        step = s - np.concatenate([[expected - 1], s[:-1]])
         return int(np.sum(step[step > 1] - 1))
 
     def _gaps_without_publisher(self, seq: np.ndarray) -> int:

@@ -353,7 +353,9 @@ class GearDynamicsNode(Node):
         entry.last_loss_mono = now
 
     def _log_level_changes(self, s: StatusBatch) -> None:
-        for i in np.flatnonzero(s.level_changed).tolist():  # level changes only: rare
+        if not s.level_changed.any():  # (nearly every batch)
+            return
+        for i in s.level_changed.nonzero()[0].tolist():  # level changes only: rare
             d = self.analysis.monitor.describe(s.evaluation, i)
             text = (
                 f"{LEVELS[d['level']]}: mesh frequency {d['mesh_frequency_hz']:.1f} Hz, nearest resonance mode "

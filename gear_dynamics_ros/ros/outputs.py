@@ -176,10 +176,10 @@ class Outputs:
         self._node = node
         self.recorders = recorders
         self._status_qos = status_qos(speed_queue_depth)
-        self._pub_modes = node.create_publisher(ModalFrequencies, "modal_frequencies", QOS_LATCHED)
-        self._pub_spectra = node.create_publisher(MeshForceSpectra, "mesh_force_spectra", QOS_LATCHED)
-        self._pub_status = node.create_publisher(ResonanceStatus, "resonance_status", self._status_qos)
-        self._pub_diag = node.create_publisher(DiagnosticArray, "/diagnostics", QOS_DIAGNOSTICS)
+        self._pub_modes = ros_compat.create_quiet_publisher(node, ModalFrequencies, "modal_frequencies", QOS_LATCHED)
+        self._pub_spectra = ros_compat.create_quiet_publisher(node, MeshForceSpectra, "mesh_force_spectra", QOS_LATCHED)
+        self._pub_status = ros_compat.create_quiet_publisher(node, ResonanceStatus, "resonance_status", self._status_qos)
+        self._pub_diag = ros_compat.create_quiet_publisher(node, DiagnosticArray, "/diagnostics", QOS_DIAGNOSTICS)
         self._topics = {id(p): ros_compat.topic_name(p, "") for p in (self._pub_modes, self._pub_spectra, self._pub_status)}
         self._topics[id(self._pub_diag)] = ros_compat.topic_name(self._pub_diag, "/diagnostics")
         self._qos = {
@@ -196,7 +196,7 @@ class Outputs:
 
     def add_publisher(self, msg_cls, topic: str, qos):
         """One more publisher whose messages go through publish() (serialised once, recorded)."""
-        pub = self._node.create_publisher(msg_cls, topic, qos)
+        pub = ros_compat.create_quiet_publisher(self._node, msg_cls, topic, qos)
         self._topics[id(pub)] = ros_compat.topic_name(pub, topic)
         self._qos[id(pub)] = qos
         return pub
