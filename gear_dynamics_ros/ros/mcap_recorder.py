@@ -4,8 +4,9 @@ A thin ROS adapter over :class:`gear_dynamics_ros.recording.mcap_log.Rosbag2Mcap
 (which knows nothing of ROS): ``on_serialized`` queues a batch of payloads of one topic as
 one item (the node hands over everything it took or published in one callback); a writer
 thread, which wakes every HAND_OVER_S (not at every item: at 500 Hz that was 1,000 wake-ups
-and GIL hand-overs a second, each taken from the node's thread), writes them (``Rosbag2McapWriter.write_many`` where the writer has it, else one
-``write`` each: :func:`write_many`), closing chunks on time. ``on_message`` does the same
+and GIL hand-overs a second, each taken from the node's thread), writes them
+(``Rosbag2McapWriter.write_many`` where the writer has it, else one ``write`` each:
+:func:`write_many`), closing chunks on time. ``on_message`` does the same
 for one rclpy message (``rclpy.serialization.serialize_message``). Loaded by the node's
 recorder loading when the parameter ``mcap_enabled`` is true (:func:`create_recorder`).
 """
