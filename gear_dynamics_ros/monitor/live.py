@@ -95,7 +95,8 @@ class SamplePath:
         self.analysis = analysis
         self.fusion = fusion
         self.counts = Counts()
-        self.last_status: dict | None = None  # the latest status (monitor.describe fields + stamp and speeds)
+        self._latest: tuple | None = None  # (statuses, index, monitor) of the latest status
+        self._latest_described: dict | None = None
         self._last_level: tuple[int, int] | None = None  # (level, mode) of the latest status
         self._mode_numbers = np.array([r.number for r in analysis.monitor.resonances])
 
@@ -128,12 +129,24 @@ class SamplePath:
             self._level_changes(ev.level[keep], ev.resonance_index[keep]),
         )
         self.counts.statuses += statuses.size
-        if statuses.size:
-            self.last_status = self._describe(statuses, statuses.size - 1)
+        if statuses.size:  # described when asked for (diagnostics, once a second), not per batch
+            self._latest, self._latest_described = (statuses, statuses.size - 1, a.monitor), None
         return BatchResult(judged.reasons, statuses, stamp_ns, speeds)
 
-    def _describe(self, s: StatusBatch, i: int) -> dict:
-        d = self.analysis.monitor.describe(s.evaluation, i)
+    @property
+    def last_status(self) -> dict | None:
+        """The latest status: monitor.describe's fields, its stamp and speeds (None before the first)."""
+        if self._latest_described is None and self._latest is not None:
+            self._latest_described = self._describe(*self._latest)
+        return self._latest_described
+
+    @property
+    def last_level(self) -> int | None:
+        """The level of the latest status (0 OK, 1 WARN, 2 ERROR; None before the first)."""
+        return None if self._last_level is None else self._last_level[0]
+
+    def _describe(self, s: StatusBatch, i: int, monitor) -> dict:
+        d = monitor.describe(s.evaluation, i)
         d["stamp_ns"] = int(s.stamp_ns[i])
         d.update({f"{m}_speed_rad_s": float(s.speeds[m][i]) for m in MEMBERS})
         return d

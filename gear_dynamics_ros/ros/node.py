@@ -518,9 +518,9 @@ class GearDynamicsNode(Node):
         return self.last_accept_mono is None or time.monotonic() - self.last_accept_mono > self.config.stale_timeout_s
 
     def _current_level(self) -> bytes:
-        if self.is_stale() or self.path.last_status is None:
+        if self.is_stale() or self.path.last_level is None:
             return DiagnosticStatus.STALE
-        return DIAG_LEVELS[self.path.last_status["level"]]
+        return DIAG_LEVELS[self.path.last_level]
 
     def _watch_level_locked(self) -> None:
         with self._lock:
