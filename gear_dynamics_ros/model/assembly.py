@@ -158,7 +158,7 @@ def mesh_normal_and_arms(gs: GearSet, alpha: float, kind: str, side: int):
     beta = gs.base_helix_angle if opts.line_of_action_helix == "base" else gs.helix_angle
     sun_hand = gs.sun_left_hand if side == 0 else -gs.sun_left_hand
     e_c = np.array([np.cos(alpha), np.sin(alpha), 0.0])
-    tangent_dir = np.cross(t, _Z)  # unit, from a gear centre to its base-circle tangent point
+    tangent_dir = _cross(t, _Z)  # unit, from a gear centre to its base-circle tangent point
     if kind == "sun-planet":
         n = np.cos(beta) * t - sun_hand * np.sin(beta) * _Z
         phi, r_gear = gs.sun_planet_pressure_angle, gs.sun_base_radius
@@ -184,12 +184,18 @@ def mesh_normal_and_arms(gs: GearSet, alpha: float, kind: str, side: int):
     return n, arm_gear, arm_planet, k_factor
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors: np.cross's products and differences in its order (the same bits),
+    without its wrapper, which was ~15 ms of every model build (96 calls; `gear-dynamics modes`)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def relative_displacement_gradient(n, arm_a, arm_b) -> np.ndarray:
     """12-vector g with δ = n·(u_a + θ_a × r_a) - n·(u_b + θ_b × r_b) = g·[q_a, q_b].
 
     This is Eqs. (4) and (9) in vector form: n·(θ × r) = θ·(r × n).
     """
-    return np.concatenate([to_dof_order(n, np.cross(arm_a, n)), to_dof_order(-n, -np.cross(arm_b, n))])
+    return np.concatenate([to_dof_order(n, _cross(arm_a, n)), to_dof_order(-n, -_cross(arm_b, n))])
 
 
 # --------------------------------------------------------------------------------------
