@@ -618,6 +618,7 @@ def main() -> int:
     ap.add_argument("--startup-runs", type=int, default=3, help="start-up measurements (default 3; 0 = none)")
     ap.add_argument("--only", choices=("cases", "startup"), help="run only this part")
     ap.add_argument("--cases", metavar="TEXT", help="run only the cases whose name contains TEXT (e.g. 'chunks')")
+    ap.add_argument("--no-hog", action="store_true", help="leave out the rows with a CPU hog on every core")
     ap.add_argument("--keep", action="store_true", help="keep the temporary directory (logs, MCAP files)")
     ap.add_argument(
         "--node-param",
@@ -647,7 +648,7 @@ def main() -> int:
             rates = [float(r) for r in args.rates.split(",") if r.strip()]
             print(f"end to end: publisher process -> target -> receiver process, {args.seconds:g} s per case")
             for i, case in enumerate(default_cases(rates, args.chunk_rate, args.chunk)):
-                if args.cases and args.cases not in case.name:
+                if (args.cases and args.cases not in case.name) or (args.no_hog and case.hog):
                     continue
                 r = run_case(ws, case, args.seconds, args.warmup, i, node_params)
                 results["cases"].append(r)
