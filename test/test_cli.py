@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import math
 import os
@@ -53,20 +54,28 @@ def test_the_gear_set_hash_is_that_of_the_file_bytes(example):
 def test_modes_starts_without_the_modules_it_does_not_need():
     """`gear-dynamics modes` (start-up target <= 0.6 s, docs/performance.md): BLAS limited to
     one thread by the environment before numpy loads (no threadpoolctl), and none of scipy,
-    shutil (argparse's help width), hashlib (the file's hash until asked), difflib or json."""
+    shutil (argparse's help width), hashlib (the file's hash until asked), difflib or json
+    beyond what numpy and PyYAML import themselves (numpy 1.21's random imports hashlib)."""
+    names = "('scipy', 'threadpoolctl', 'shutil', 'hashlib', 'difflib', 'json')"
+    libraries = f"import sys, numpy, yaml; print(sorted(m for m in {names} if m in sys.modules))"
     code = (
         "import io, contextlib, os, sys\n"
         "from gear_dynamics_ros.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
         "    assert main(['modes']) == 0\n"
         "assert 'sequentially-phased' in out.getvalue()\n"
-        "print(os.environ.get('OPENBLAS_NUM_THREADS'), sorted(m for m in ('scipy', 'threadpoolctl', 'shutil', "
-        "'hashlib', 'difflib', 'json') if m in sys.modules))\n"
+        f"print(os.environ.get('OPENBLAS_NUM_THREADS'), sorted(m for m in {names} if m in sys.modules))\n"
     )
     env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["1", "[]"], proc.stdout
+    runs = [
+        subprocess.run([sys.executable, "-c", c], capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
+        for c in (libraries, code)
+    ]
+    for proc in runs:
+        assert proc.returncode == 0, proc.stderr
+    threads, _, loaded = runs[1].stdout.strip().partition(" ")
+    assert threads == "1"
+    assert set(ast.literal_eval(loaded)) <= set(ast.literal_eval(runs[0].stdout)), (loaded, runs[0].stdout)
 
 
 def test_a_users_blas_threads_are_kept():
