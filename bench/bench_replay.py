@@ -235,13 +235,19 @@ def make_listening_bag(folder: Path, seconds: float) -> None:
 
 def run_listening(bag: Path, out: Path, rrd: bool, workers: int | None, serial: bool) -> dict:
     from gear_dynamics_ros.replay import replay, write_outputs
+    from gear_dynamics_ros.replay_command import EarlyOutputs
 
+    # as the command does it (replay_command.run_replay_command): the rerun worker and the
+    # Campbell process started first, the channels' tasks running while the speed's outputs are written
     wall, cpu = time.perf_counter(), time.process_time()
-    result = replay(bag, "/sun_speed", member="sun", units="rpm", workers=workers, serial=serial)
-    write_outputs(result, out, period=0.01, rrd=rrd)
+    early = EarlyOutputs(out, rrd)
+    result = replay(bag, "/sun_speed", member="sun", units="rpm", workers=workers, serial=serial, listen_later=True)
+    write_outputs(result, out, period=0.01, rrd=rrd, stream=early.stream, png=early.png)
     whole = time.perf_counter() - wall
     p = result.timings_s
-    outputs = sum(v for k, v in p.items() if k not in ("reading", "model", "analysis", "listening"))
+    speed_path = ("reading", "model", "analysis")
+    not_outputs = (*speed_path, "listening", "listening_wait", "after_listening")
+    outputs = sum(v for k, v in p.items() if k not in not_outputs)
     tasks = {ch.channel: {"wall_s": ch.timings_s, "cpu_s": ch.cpu_s} for ch in result.vibration}
     return {
         "samples": int(sum(ch.summary["diagnostics"]["samples_used"] for ch in result.vibration)),
@@ -250,7 +256,8 @@ def run_listening(bag: Path, out: Path, rrd: bool, workers: int | None, serial: 
         "speed_analysis_s": p["analysis"],
         "listening_s": p["listening"],
         "outputs_s": outputs,
-        "outputs_parts_s": {k: v for k, v in p.items() if k not in ("reading", "model", "analysis", "listening")},
+        "outputs_parts_s": {k: v for k, v in p.items() if k not in speed_path and k != "listening"},
+        "after_listening_s": p.get("after_listening", 0.0),
         "whole_s": whole,
         "main_process_cpu_s": time.process_time() - cpu,
         "tasks": tasks,
@@ -267,7 +274,9 @@ def print_listening(figures: dict, workers) -> None:
     print(
         f"  whole replay {f['whole_s']:.1f} s wall (target <= 60 s): speed reading {f['speed_reading_s']:.2f}, model"
         f" {f['model_s']:.2f}, speed analysis {f['speed_analysis_s']:.2f}, listening {f['listening_s']:.1f}"
-        f" (cluster start, reading and analysis of every channel), outputs {f['outputs_s']:.2f} s"
+        f" (tasks submitted to the last channel's result: reading and analysis of every channel), outputs"
+        f" {f['outputs_s']:.2f} s (the speed's while the tasks run, each channel's as it returns);"
+        f" after the last channel {f['after_listening_s']:.2f} s"
     )
     print(f"  in the tasks, summed over channels: reading {reading:.1f} s, analysis {analysis:.1f} s wall; {cpu:.1f} s CPU")
     print(f"  outputs [s]: {', '.join(f'{k} {v:.2f}' for k, v in f['outputs_parts_s'].items())}")

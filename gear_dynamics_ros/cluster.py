@@ -154,3 +154,29 @@ def map_as_completed(client, fn: Callable, items: dict) -> Iterator[tuple[object
     for future in distributed.as_completed(futures):
         yield futures[future], future.result()
         future.release()
+
+
+def map_unordered(client, fn: Callable, items: Iterable, common=None) -> Iterator[tuple[int, object]]:
+    """(i, fn(items[i])) for every item, each as soon as its task returns (the replay writes a
+    channel's outputs while the others still run). The tasks are submitted at the call, before
+    the first result is asked for; without ``client`` each item is computed when it is asked
+    for, in item order.
+
+    ``common`` as for :func:`map_ordered` (sent to the workers once)."""
+    items = list(items)
+    if client is None:
+        return ((i, fn(x) if common is None else fn(x, common)) for i, x in enumerate(items))
+    distributed = _import_distributed()
+    if common is None:
+        futures = client.map(_call, [fn] * len(items), items, pure=False)
+    else:
+        shared = client.scatter(common, broadcast=True, hash=False)
+        futures = client.map(_call_with, [fn] * len(items), items, [shared] * len(items), pure=False)
+    index = {future.key: i for i, future in enumerate(futures)}
+
+    def completed():
+        for future in distributed.as_completed(futures):
+            yield index[future.key], future.result()
+            future.release()
+
+    return completed()

@@ -119,6 +119,8 @@ class ReplayResult:
     timings_s: dict[str, float] = field(default_factory=dict)  # wall time of reading, model, analysis, each output
     cpu_s: dict[str, float] = field(default_factory=dict)  # the same in CPU time of this process
     vibration: list = field(default_factory=list)  # replay_vibration.ChannelResult per vibration channel
+    #: replay(listen_later=True): the channels' tasks, still running (write_outputs takes their results)
+    listening: object | None = None
 
     @property
     def accepted(self) -> np.ndarray:
@@ -288,17 +290,45 @@ def replay(
     scheduler: str | None = None,
     workers: int | None = None,
     serial: bool = False,
+    listen_later: bool = False,
 ) -> ReplayResult:
     """Read the bag, rebuild the model, judge and evaluate every speed sample in time order;
     listen to the vibration channels (``vibration`` entries, else the recorded ones) on Dask
-    (``scheduler``, or a LocalCluster of ``workers``), or in this process (``serial``)."""
-    from .replay_vibration import vibration_tasks
+    (``scheduler``, or a LocalCluster of ``workers``), or in this process (``serial``).
+
+    ``listen_later``: return as soon as the channels' tasks are submitted, their results not
+    yet there (``result.listening``): write_outputs writes the speed's outputs while they run,
+    and each channel's as it returns (docs/performance.md §12)."""
+    from .replay_vibration import Listening, vibration_tasks
 
     clock = [(time.perf_counter(), time.process_time())]
     summary = overview(bag)
     params = _recorded_parameters(summary)
     topic, field_path, recorded_member = _choose_topic(summary, params, speed_topic, field_path)
     tasks = vibration_tasks(str(bag), summary.topics, params, vibration)  # a channel not in the bag: before any work
+    # the cluster starts (on a thread) while the speed is read and analysed
+    listening = Listening(tasks, scheduler, workers, serial) if tasks else None
+    try:
+        result = _replay_speed(bag, summary, params, topic, field_path, recorded_member, member, units, config, progress, clock)
+        if listening is not None:
+            listening.start(_tacho(result, params))
+            if listen_later:
+                result.listening = listening
+                return result
+            with _timed(result, "listening"):
+                result.vibration = listening.results()
+            _note_damage(result)
+    except BaseException:
+        if listening is not None:
+            listening.close()
+        raise
+    if listening is not None:
+        listening.close()
+    return result
+
+
+def _replay_speed(bag, summary, params, topic, field_path, recorded_member, member, units, config, progress, clock):
+    """replay()'s speed part: read, order, model, judge and evaluate every sample."""
     series = read_field(bag, topic, field_path or "data", progress=progress)
     series.metadata = summary.metadata | series.metadata
     order = put_in_time_order(series)
@@ -325,20 +355,17 @@ def replay(
     result = ReplayResult(series, cfg, analysis, member, units, rad_s, reasons, t, evaluation, source, notes, order)
     for name, (a, b) in zip(("reading", "model", "analysis"), zip(clock[:-1], clock[1:], strict=True), strict=True):
         result.timings_s[name], result.cpu_s[name] = b[0] - a[0], b[1] - a[1]
-    if tasks:
-        with _timed(result, "listening"):
-            result.vibration = _listen(result, tasks, params, scheduler, workers, serial)
     return result
 
 
-def _listen(result: ReplayResult, tasks: list, params: dict | None, scheduler, workers, serial) -> list:
-    """The vibration channels against the model; the tacho = the accepted speed samples, times after the first sample."""
-    from .replay_vibration import Tacho, listen, tracking_from
+def _tacho(result: ReplayResult, params: dict | None):
+    """What the vibration channels are listened against: the accepted speed samples, times after the first sample."""
+    from .replay_vibration import Tacho, tracking_from
 
     ok = result.accepted
     stamps = result.series.stamp_ns
     origin = int(stamps[0]) if stamps.size else 0
-    tacho = Tacho(
+    return Tacho(
         model=result.analysis.model,
         member=result.member,
         tracking=tracking_from(params, default_values()),
@@ -346,11 +373,12 @@ def _listen(result: ReplayResult, tasks: list, params: dict | None, scheduler, w
         times_s=(stamps[ok] - origin) * 1e-9,
         speed_rad_s=result.rad_s[ok],
     )
-    channels = listen(tasks, tacho, scheduler, workers, serial)
-    for ch in channels:
+
+
+def _note_damage(result: ReplayResult) -> None:
+    for ch in result.vibration:
         if ch.damage:
             result.notes.append(f"vibration channel {ch.channel}: {ch.damage}; analysed the chunks before it")
-    return channels
 
 
 # --------------------------------------------------------------------------------------
@@ -611,6 +639,13 @@ def _write_rrd(result: ReplayResult, line: Timeline, path: Path, timeout_s: floa
     a worker that hangs. ``stream``: one from :func:`rrd_stream`, started earlier, maybe
     writing under another name (the command's ``replay.partial.rrd``): what it wrote is moved
     to ``path`` (and ``<stem>.1.rrd``, ... after a worker restart) once it is closed, failed or not."""
+    stream, n, accepted = _begin_rrd(result, line, path, stream)
+    return _end_rrd(stream, path, n, accepted, _log_vibration(stream, result), timeout_s)
+
+
+def _begin_rrd(result: ReplayResult, line: Timeline, path: Path, stream=None) -> tuple[object, int, int]:
+    """_write_rrd's first part: the model and the timeline's rows queued to the stream (the
+    rerun worker writes them meanwhile); returns (stream, rows, rows accepted)."""
     cols = line.columns
     n = int(cols["time_s"].size)
     stream = stream or rrd_stream(path)
@@ -632,7 +667,11 @@ def _write_rrd(result: ReplayResult, line: Timeline, path: Path, timeout_s: floa
     }
     speeds = {m: v[line.keep] for m, v in result.speeds().items()}
     accepted = stream.log_statuses(cols["time_s"], speeds, statuses) if n else 0
-    vibration_items = _log_vibration(stream, result)
+    return stream, n, accepted
+
+
+def _end_rrd(stream, path: Path, n: int, accepted: int, vibration_items: int, timeout_s: float = 600.0) -> str:
+    """_write_rrd's last part, after the vibration items were queued: close, move, check."""
     clean = stream.close(timeout=timeout_s)
     _move_rrd(stream, path)
     if stream.problem or accepted != n or stream.logged != n + 1 + vibration_items:
@@ -681,7 +720,21 @@ def write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool =
     Started before the analysis by the command (replay_command), so that their start-up
     overlaps it: ``stream``, the .rrd's (:func:`rrd_stream`); ``png``, a
     viz.png_process.PngProcess that draws the Campbell PNG while the rest is written (if it
-    fails, the PNG is drawn here, as without it)."""
+    fails, the PNG is drawn here, as without it).
+
+    With ``result.listening`` (replay(listen_later=True)) the channels' tasks are still
+    running: the speed's outputs are written first, then each channel's as its task returns
+    (docs/performance.md §12), and the cluster is closed here, whatever happens."""
+    try:
+        return _write_outputs(result, output, period, rrd, stream, png)
+    finally:
+        if result.listening is not None:
+            result.listening.close()
+            result.listening = None
+
+
+def _write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool, stream, png) -> dict[str, str]:
+    # Long on purpose: every output in the order that lets the speed's overlap the listening.
     output.mkdir(parents=True, exist_ok=True)
     with _timed(result, "timeline"):
         line = timeline(result, period)
@@ -700,25 +753,68 @@ def write_outputs(result: ReplayResult, output: Path, period: float, rrd: bool =
             paths["mcap"] = str(output / "replay.mcap")
         except Exception as exc:  # noqa: BLE001 - an output that cannot be written is reported, the rest stands
             paths["mcap_error"] = f"{type(exc).__name__}: {exc}"
+    rrd_state = None
     if rrd:
         with _timed(result, "rrd"):
             try:
-                paths["rrd"] = _write_rrd(result, line, output / "replay.rrd", stream=stream)
+                rrd_state = _begin_rrd(result, line, output / "replay.rrd", stream=stream)
             except Exception as exc:  # noqa: BLE001
                 paths["rrd_error"] = f"{type(exc).__name__}: {exc}"
+    vibration_items = 0
+    if result.listening is not None or result.vibration:
+        from .replay_vibration import log_channel_to_rerun, write_channel_outputs, write_identification
+
+        listening, result.timings_s["vibration_outputs"] = result.listening, 0.0
+        if listening is not None:
+            result.vibration = []
+        arrived = listening.completed() if listening is not None else iter(result.vibration)
+        waited = time.perf_counter()
+        for channel in arrived:  # each channel's outputs as its task returns
+            start = time.perf_counter()
+            result.timings_s["listening_wait"] = result.timings_s.get("listening_wait", 0.0) + start - waited
+            paths.update(write_channel_outputs(channel, output))
+            if rrd_state is not None:
+                vibration_items += _logged(paths, lambda channel=channel: log_channel_to_rerun(rrd_state[0], channel))
+            waited = time.perf_counter()
+            result.timings_s["vibration_outputs"] += waited - start
+        if listening is not None:
+            result.timings_s["listening"] = listening.wall_s
+            result.vibration = listening.results()  # in task order
+            listening.close()
+            result.listening = None
+            _note_damage(result)
+        tail = time.perf_counter()
+        with _timed(result, "identification"):
+            paths.update(write_identification(result.vibration, output))
+    if rrd_state is not None:
+        with _timed(result, "rrd_close"):
+            try:
+                if result.vibration:
+                    from .replay_vibration import log_identification_to_rerun
+
+                    vibration_items += log_identification_to_rerun(rrd_state[0], result.vibration)
+                paths["rrd"] = _end_rrd(rrd_state[0], output / "replay.rrd", rrd_state[1], rrd_state[2], vibration_items)
+            except Exception as exc:  # noqa: BLE001
+                paths.setdefault("rrd_error", f"{type(exc).__name__}: {exc}")  # the first error, if logging failed
     if png is not None:
         with _timed(result, "campbell_wait"):
             if not png.wait(timeout=PNG_TIMEOUT_S):
                 log.warning("campbell.png: %s; drawing it in this process", png.problem)
                 _campbell_png(result, output / "campbell.png")
     if result.vibration:
-        from .replay_vibration import write_vibration_outputs
-
-        with _timed(result, "vibration_outputs"):
-            paths.update(write_vibration_outputs(result.vibration, output))
+        result.timings_s["after_listening"] = time.perf_counter() - tail  # the outputs not overlapped
     with _timed(result, "summary"):
         paths.update(write_summary(result, output, paths))
     return paths
+
+
+def _logged(paths: dict, log_items) -> int:
+    """log_items() (items queued to the .rrd's stream), or 0 with the error in paths["rrd_error"]."""
+    try:
+        return log_items()
+    except Exception as exc:  # noqa: BLE001 - the .rrd is reported as failed, the other outputs stand
+        paths.setdefault("rrd_error", f"{type(exc).__name__}: {exc}")
+        return 0
 
 
 def _print_report(result: ReplayResult, paths: dict[str, str], seconds: float) -> None:

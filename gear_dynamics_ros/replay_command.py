@@ -120,6 +120,7 @@ def run_replay_command(args) -> int:
                 scheduler=args.scheduler,
                 workers=args.workers,
                 serial=args.serial,
+                listen_later=True,  # the channels' tasks run while write_outputs writes the speed's outputs
             )
         except (BagError, GearSetError, ValueError) as exc:
             done()

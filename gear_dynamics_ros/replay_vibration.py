@@ -237,12 +237,72 @@ def listen(
     tasks: list[ChannelTask], tacho: Tacho, scheduler: str | None = None, workers: int | None = None, serial: bool = False
 ):
     """Every channel's ChannelResult, in the order of the tasks: on Dask, or in this process."""
-    from .cluster import map_ordered, open_client
-
     if not tasks:
         return []
-    with open_client(scheduler, workers, serial=serial) as client:
-        return map_ordered(client, listen_to_channel, tasks, common=tacho)
+    listening = Listening(tasks, scheduler, workers, serial)
+    try:
+        listening.start(tacho)
+        return listening.results()
+    finally:
+        listening.close()
+
+
+class Listening:
+    """The channels' tasks running beside the replay's own work (docs/performance.md §12).
+
+    Made before the speed is read: a LocalCluster starts on a thread meanwhile (its worker
+    processes, ~1.5 s). ``start(tacho)`` submits one task per channel once the tacho is known;
+    ``completed()`` yields each channel's ChannelResult as its task returns (the replay writes
+    that channel's outputs while the others run), ``results()`` all of them in task order.
+    ``serial``: each channel in this process when it is asked for. ``close()`` ends the
+    cluster (tasks still running are cancelled); it may be called more than once."""
+
+    def __init__(self, tasks: list[ChannelTask], scheduler: str | None = None, workers: int | None = None, serial: bool = False):
+        import contextlib
+        from concurrent.futures import ThreadPoolExecutor
+
+        from .cluster import open_client
+
+        self.tasks = list(tasks)
+        self.wall_s = math.nan  # from start() to the last channel's result
+        self._stack = contextlib.ExitStack()
+        self._opening = None
+        self._pending = None
+        self._started = 0.0
+        self._done: dict[int, ChannelResult] = {}
+        if self.tasks and not serial:
+            starter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gear-dynamics-cluster-start")
+            self._opening = starter.submit(self._stack.enter_context, open_client(scheduler, workers))
+            starter.shutdown(wait=False)
+
+    def start(self, tacho: Tacho) -> None:
+        from .cluster import map_unordered
+
+        client = self._opening.result() if self._opening is not None else None  # a ClusterError comes here
+        self._started = time.perf_counter()
+        self._pending = map_unordered(client, listen_to_channel, self.tasks, common=tacho)
+
+    def completed(self):
+        """Each channel's ChannelResult as its task returns."""
+        for i, result in self._pending:
+            self._done[i] = result
+            if len(self._done) == len(self.tasks):
+                self.wall_s = time.perf_counter() - self._started
+            yield result
+
+    def results(self) -> list[ChannelResult]:
+        """Every channel's ChannelResult (those not yet taken from completed() too), in task order."""
+        for _ in self.completed():
+            pass
+        return [self._done[i] for i in range(len(self.tasks))]
+
+    def close(self) -> None:
+        if self._opening is not None:
+            try:
+                self._opening.result()  # a cluster still starting is closed once it is up
+            except Exception:  # noqa: BLE001 - it failed to start: nothing to close (start() reported it)
+                pass
+        self._stack.close()
 
 
 # --------------------------------------------------------------------------------------
@@ -327,13 +387,18 @@ def _csv(columns: dict[str, np.ndarray]) -> str:
 
 def write_vibration_outputs(results: list[ChannelResult], output) -> dict[str, str]:
     """identification.json, order_cuts_<channel>.csv and .json, waterfall_<channel>.png."""
+    paths = write_identification(results, output)
+    for r in results:
+        paths.update(write_channel_outputs(r, output))
+    return paths
+
+
+def write_identification(results: list[ChannelResult], output) -> dict[str, str]:
+    """identification.json: every channel's resonances and measured-versus-predicted table."""
     import json
     from pathlib import Path
 
-    from .viz.plotting import plot_waterfall, save_figure
-
     output = Path(output)
-    paths = {}
     doc = {
         "channels": {
             r.channel: {
@@ -348,52 +413,68 @@ def write_vibration_outputs(results: list[ChannelResult], output) -> dict[str, s
     }
     ident = output / "identification.json"
     ident.write_text(json.dumps(doc, indent=2, allow_nan=False), encoding="utf-8")
-    paths["identification"] = str(ident)
-    for r in results:
-        name = _safe(r.channel)
-        columns = order_cut_columns(r)
-        csv = output / f"order_cuts_{name}.csv"
-        csv.write_text(_csv(columns), encoding="utf-8")
-        js = output / f"order_cuts_{name}.json"
-        js.write_text(
-            json.dumps(
-                {"channel": r.channel, "unit": r.si_unit, **_plain({k: v.tolist() for k, v in columns.items()})},
-                allow_nan=False,
-            ),
-            encoding="utf-8",
-        )
-        png = output / f"waterfall_{name}.png"
-        mesh_hz, frequency_hz, amplitude = r.waterfall
-        harmonics = int(r.curves.amplitude.shape[1])
-        ax = plot_waterfall(
-            mesh_hz,
-            frequency_hz,
-            amplitude,
-            r.si_unit,
-            r.pairs,
-            harmonics,
-            title=f"{r.channel}: measured waterfall, predicted lines",
-        )
-        save_figure(ax, png)
-        paths.update({f"order_cuts_{name}_csv": str(csv), f"order_cuts_{name}_json": str(js), f"waterfall_{name}": str(png)})
-    return paths
+    return {"identification": str(ident)}
+
+
+def write_channel_outputs(r: ChannelResult, output) -> dict[str, str]:
+    """One channel's order_cuts_<channel>.csv and .json and waterfall_<channel>.png."""
+    import json
+    from pathlib import Path
+
+    from .viz.plotting import plot_waterfall, save_figure
+
+    output = Path(output)
+    name = _safe(r.channel)
+    columns = order_cut_columns(r)
+    csv = output / f"order_cuts_{name}.csv"
+    csv.write_text(_csv(columns), encoding="utf-8")
+    js = output / f"order_cuts_{name}.json"
+    js.write_text(
+        json.dumps(
+            {"channel": r.channel, "unit": r.si_unit, **_plain({k: v.tolist() for k, v in columns.items()})},
+            allow_nan=False,
+        ),
+        encoding="utf-8",
+    )
+    png = output / f"waterfall_{name}.png"
+    mesh_hz, frequency_hz, amplitude = r.waterfall
+    harmonics = int(r.curves.amplitude.shape[1])
+    ax = plot_waterfall(
+        mesh_hz,
+        frequency_hz,
+        amplitude,
+        r.si_unit,
+        r.pairs,
+        harmonics,
+        title=f"{r.channel}: measured waterfall, predicted lines",
+    )
+    save_figure(ax, png)
+    return {f"order_cuts_{name}_csv": str(csv), f"order_cuts_{name}_json": str(js), f"waterfall_{name}": str(png)}
 
 
 def log_to_rerun(stream, results: list[ChannelResult]) -> int:
     """Order cuts, waterfall and identification into the rerun stream (viz.rerun_stream's
     log_order_cuts / log_waterfall / log_identification); returns the number of items queued."""
-    rows, items = [], 0
-    for r in results:
-        c = r.curves
-        if c.mesh_frequency_hz.size:
-            harmonic = np.arange(1, c.amplitude.shape[1] + 1)
-            items += bool(stream.log_order_cuts(r.channel, 0.0, c.mesh_frequency_hz, harmonic, c.amplitude, r.si_unit))
-        mesh_hz, frequency_hz, amplitude = r.waterfall
-        if mesh_hz.size:
-            items += bool(stream.log_waterfall(r.channel, mesh_hz, frequency_hz, amplitude, r.si_unit))
-        rows.extend(identification_rows(r))
-    items += bool(stream.log_identification(rows))
+    items = sum(log_channel_to_rerun(stream, r) for r in results)
+    return items + log_identification_to_rerun(stream, results)
+
+
+def log_channel_to_rerun(stream, r: ChannelResult) -> int:
+    """One channel's order cuts and waterfall into the rerun stream; returns the items queued."""
+    items = 0
+    c = r.curves
+    if c.mesh_frequency_hz.size:
+        harmonic = np.arange(1, c.amplitude.shape[1] + 1)
+        items += bool(stream.log_order_cuts(r.channel, 0.0, c.mesh_frequency_hz, harmonic, c.amplitude, r.si_unit))
+    mesh_hz, frequency_hz, amplitude = r.waterfall
+    if mesh_hz.size:
+        items += bool(stream.log_waterfall(r.channel, mesh_hz, frequency_hz, amplitude, r.si_unit))
     return items
+
+
+def log_identification_to_rerun(stream, results: list[ChannelResult]) -> int:
+    """Every channel's measured-versus-predicted rows into the rerun stream (one item)."""
+    return int(bool(stream.log_identification([row for r in results for row in identification_rows(r)])))
 
 
 def _number(value, template: str) -> str:
