@@ -201,13 +201,13 @@ class Waterfall:
         power = power[ok]
         if not rows.size:
             return
-        # the spectra of one row summed at once (rows of mesh frequency, not samples)
-        order = np.argsort(rows, kind="stable")
-        rows, power = rows[order], power[order]
-        first = np.flatnonzero(np.concatenate([[True], rows[1:] != rows[:-1]]))
-        sums = np.add.reduceat(power.astype(float), first, axis=0)  # (reduceat's dtype= casts slowly)
-        counts = np.diff(np.append(first, rows.size))
-        for row, total, n in zip(rows[first].tolist(), sums, counts.tolist(), strict=True):
+        # the spectra of each row summed at once, as one product (rows x spectra one-hot) @ power in
+        # double: a BLAS call instead of sorting, gathering and reduceat (2x quicker for a 10 s batch)
+        distinct, which = np.unique(rows, return_inverse=True)
+        one_hot = (which[None, :] == np.arange(distinct.size)[:, None]).astype(SIGNAL_DTYPE)
+        sums = np.matmul(one_hot, power, dtype=np.float64)
+        counts = np.bincount(which, minlength=distinct.size)
+        for row, total, n in zip(distinct.tolist(), sums, counts.tolist(), strict=True):
             if row in self.power_sum:
                 self.power_sum[row] = self.power_sum[row] + total
                 self.count[row] += n
@@ -352,6 +352,7 @@ class OrderTracker:
         self._step_hz = self.transition_hz / 4.0  # cut-off levels: a quarter of the transition apart
         self._frame = cfg.frame_samples + 2 * self._half
         self._padded: dict[int, np.ndarray] = {}  # upsampling -> zero-padded spectra (_padded_spectrum)
+        self._ramp_values = np.zeros(0)  # _ramp
         self.speed = SpeedTrack(max_gap_s=cfg.max_speed_gap_s)
         self._runs: list[_PendingRun] = []
         # angle-domain samples: index j is at θ = j / S revolutions
@@ -537,12 +538,19 @@ class OrderTracker:
             for i, (run, lo, j0, j1, angles, times, t_thin, rev_thin, _level, _u) in enumerate(group):
                 # position of each angle sample on the upsampled frame, from the time table, less
                 # one (lagrange4's start: the first of the four samples around it)
+                # (the angle samples counted from j0 on a kept ramp 0, 1, 2, ...: no arange per frame)
                 origin = run.start_s + (lo - m) / fs
-                start = np.interp(np.arange(j0, j1, dtype=float), angles * s, (times - origin) * (u * fs) - 1.0)
+                start = np.interp(self._ramp(j1 - j0), angles * s - j0, (times - origin) * (u * fs) - 1.0)
                 results.append((j0, lagrange4(y[i], start), t_thin, rev_thin))
         results.sort(key=lambda r: r[0])
-        for j0, values, t_thin, rev_thin in _consecutive(results, st):
+        for j0, values, t_thin, rev_thin in _consecutive(results):
             self._append(j0, values, t_thin, rev_thin)
+
+    def _ramp(self, n: int) -> np.ndarray:
+        """0.0, 1.0, ..., n - 1 (a view of a kept array that grows by doubling)."""
+        if self._ramp_values.size < n:
+            self._ramp_values = np.arange(max(n, 2 * self._ramp_values.size), dtype=float)
+        return self._ramp_values[:n]
 
     def _padded_spectrum(self, upsampling: int) -> np.ndarray:
         """(FRAME_BATCH, bins at U x frame) complex buffer whose bins above the frame's stay zero."""
@@ -558,12 +566,13 @@ class OrderTracker:
             level, self._step_hz, upsampling, self._half, c.anti_alias_attenuation_db, self.sample_rate_hz, self._frame
         )
 
-    def _append(self, j0: int, values: np.ndarray, t_thin: np.ndarray, rev_thin: np.ndarray) -> None:
-        """Angle-domain samples j0, j0 + 1, ... into the buffer, NaN over any hole before them.
+    def _append(self, j0: int, pieces: list[np.ndarray], t_thin: np.ndarray, rev_thin: np.ndarray) -> None:
+        """Angle-domain samples j0, j0 + 1, ... (consecutive pieces) into the buffer, NaN over any hole before them.
 
         Speed and time come, and are kept, only at the indices that are multiples of
-        ``_stride`` (the blocks' means and the block rate need no more)."""
-        if not values.size:
+        ``_stride`` (the blocks' means and the block rate need no more). The pieces are joined
+        with the buffer in one copy."""
+        if not any(p.size for p in pieces):
             return
         st = self._stride
         end = self._first + self._values.size
@@ -580,17 +589,18 @@ class OrderTracker:
         elif j0 < end:  # overlap (not expected): keep what is new
             cut = end - j0
             thin_cut = len(range(j0 + (-j0) % st, end, st))
-            values, t_thin, rev_thin, j0 = values[cut:], t_thin[thin_cut:], rev_thin[thin_cut:], end
+            values = np.concatenate(pieces)[cut:]
+            pieces, t_thin, rev_thin, j0 = [values], t_thin[thin_cut:], rev_thin[thin_cut:], end
             if not values.size:
                 return
         hole = j0 - end
         thin_hole = len(range(end + (-end) % st, j0, st))
         if hole:
-            values = np.concatenate([np.full(hole, np.nan), values])
+            pieces = [np.full(hole, np.nan, dtype=SIGNAL_DTYPE), *pieces]
         if thin_hole:
             t_thin = np.concatenate([np.full(thin_hole, np.nan), t_thin])
             rev_thin = np.concatenate([np.full(thin_hole, np.nan), rev_thin])
-        self._values = np.concatenate([self._values, values.astype(SIGNAL_DTYPE, copy=False)])
+        self._values = np.concatenate([self._values, *pieces], dtype=SIGNAL_DTYPE)
         self._rev_s = np.concatenate([self._rev_s, rev_thin])
         self._times = np.concatenate([self._times, t_thin])
 
@@ -714,14 +724,16 @@ class OrderTracker:
         run.next_waterfall = int(ks[-1]) + 1
 
 
-def _consecutive(pieces: list[tuple], stride: int) -> list[tuple]:
-    """Join (j0, values, t_thin, rev_thin) pieces that follow on each other (fewer, larger appends)."""
+def _consecutive(pieces: list[tuple]) -> list[tuple]:
+    """(j0, [values, ...], t_thin, rev_thin) for each run of (j0, values, t_thin, rev_thin) pieces
+    that follow on each other (fewer appends; the values are joined by _append, once)."""
     out: list[tuple] = []
     group: list[tuple] = []
 
     def close():
         if group:
-            out.append((group[0][0], *(np.concatenate([g[i] for g in group]) for i in (1, 2, 3))))
+            thin = [np.concatenate([g[i] for g in group]) for i in (2, 3)]
+            out.append((group[0][0], [g[1] for g in group], *thin))
 
     for piece in pieces:
         if not piece[1].size:
