@@ -156,6 +156,14 @@ def map_as_completed(client, fn: Callable, items: dict) -> Iterator[tuple[object
         future.release()
 
 
+def submit_each(client, fn: Callable, items: Iterable) -> list:
+    """One task fn(x) per item, submitted now; their futures, in item order (give them to
+    :func:`map_unordered` as its items: each of its tasks then gets that result, on the worker
+    that holds it where it can)."""
+    items = list(items)
+    return client.map(_call, [fn] * len(items), items, pure=False)
+
+
 def map_unordered(client, fn: Callable, items: Iterable, common=None) -> Iterator[tuple[int, object]]:
     """(i, fn(items[i])) for every item, each as soon as its task returns (the replay writes a
     channel's outputs while the others still run). The tasks are submitted at the call, before

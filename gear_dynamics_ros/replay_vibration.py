@@ -168,16 +168,42 @@ def _clock() -> tuple[float, float]:
 
 
 def listen_to_channel(task: ChannelTask, tacho: Tacho) -> ChannelResult:
-    """Read one channel's chunks and listen to them as the node would, in pieces of
-    PROCESS_EVERY_S of signal: the speed samples up to the piece's last sample, then its chunks
-    one by one (the checks are per chunk), process(); flush at the end. The blocks sit at fixed
-    angles, whatever the pieces (docs/listening.md)."""
-    # Long on purpose: one channel's whole Dask task in order: read, feed, identify, report.
+    """Read one channel's chunks and listen to them (:func:`read_channel`, :func:`analyse_channel`)."""
+    return analyse_channel(read_channel(task), tacho)
+
+
+@dataclass
+class ChannelChunks:
+    """A channel's chunks as read (a Dask task's result, kept on its worker for the analysis)."""
+
+    task: ChannelTask
+    chunks: object  # recording.chunk_reader.ChunkSeries
+    wall_s: float
+    cpu_s: float
+
+
+def read_channel(task: ChannelTask) -> ChannelChunks:
+    """One channel's chunks, read in bulk (the first half of a channel's work: it needs no tacho,
+    so on Dask it runs while the replay still reads the speed)."""
     from .model.blas import prefer_single_thread
 
     prefer_single_thread()
     c0 = _clock()
     chunks = read_chunks(task.bag, task.topic)
+    c1 = _clock()
+    return ChannelChunks(task, chunks, c1[0] - c0[0], c1[1] - c0[1])
+
+
+def analyse_channel(read: ChannelChunks, tacho: Tacho) -> ChannelResult:
+    """Listen to one channel's chunks as the node would, in pieces of PROCESS_EVERY_S of signal:
+    the speed samples up to the piece's last sample, then its chunks one by one (the checks are
+    per chunk), process(); flush at the end. The blocks sit at fixed angles, whatever the pieces
+    (docs/listening.md)."""
+    # Long on purpose: one channel's analysis in order: feed, identify, report.
+    from .model.blas import prefer_single_thread
+
+    prefer_single_thread()
+    task, chunks = read.task, read.chunks
     c1 = _clock()
     cfg = task.entry.channel
     listener = VibrationListener(tacho.model, [cfg], member=tacho.member, tracking=tacho.tracking)
@@ -228,8 +254,8 @@ def listen_to_channel(task: ChannelTask, tacho: Tacho) -> ChannelResult:
         pairs=pairs,
         chunks=n,
         damage=chunks.damage,
-        timings_s={"reading": c1[0] - c0[0], "analysis": c2[0] - c1[0]},
-        cpu_s={"reading": c1[1] - c0[1], "analysis": c2[1] - c1[1]},
+        timings_s={"reading": read.wall_s, "analysis": c2[0] - c1[0]},
+        cpu_s={"reading": read.cpu_s, "analysis": c2[1] - c1[1]},
     )
 
 
@@ -251,7 +277,9 @@ class Listening:
     """The channels' tasks running beside the replay's own work (docs/performance.md §12).
 
     Made before the speed is read: a LocalCluster starts on a thread meanwhile (its worker
-    processes, ~1.5 s). ``start(tacho)`` submits one task per channel once the tacho is known;
+    processes, ~1.5 s) and is given each channel's reading at once (:func:`read_channel`: it
+    needs no tacho); ``start(tacho)`` submits each channel's analysis once the tacho is known,
+    on the chunks its reading left on its worker;
     ``completed()`` yields each channel's ChannelResult as its task returns (the replay writes
     that channel's outputs while the others run), ``results()`` all of them in task order.
     ``serial``: each channel in this process when it is asked for. ``close()`` ends the
@@ -270,17 +298,29 @@ class Listening:
         self._pending = None
         self._started = 0.0
         self._done: dict[int, ChannelResult] = {}
+        self._reads: list = []  # the readings' futures, in task order
         if self.tasks and not serial:
             starter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gear-dynamics-cluster-start")
-            self._opening = starter.submit(self._stack.enter_context, open_client(scheduler, workers))
+            self._opening = starter.submit(self._open, open_client(scheduler, workers))
             starter.shutdown(wait=False)
+
+    def _open(self, opening):
+        from .cluster import submit_each
+
+        client = self._stack.enter_context(opening)
+        self._reads = submit_each(client, read_channel, self.tasks)
+        return client
 
     def start(self, tacho: Tacho) -> None:
         from .cluster import map_unordered
 
         client = self._opening.result() if self._opening is not None else None  # a ClusterError comes here
         self._started = time.perf_counter()
-        self._pending = map_unordered(client, listen_to_channel, self.tasks, common=tacho)
+        if client is None:
+            self._pending = map_unordered(None, listen_to_channel, self.tasks, common=tacho)
+        else:  # the analyses on the readings' results (Dask runs each where its chunks are)
+            self._pending = map_unordered(client, analyse_channel, self._reads, common=tacho)
+            self._reads = []
 
     def completed(self):
         """Each channel's ChannelResult as its task returns."""
