@@ -712,8 +712,9 @@ class OrderTracker:
         if not ready.any():
             return
         ks = ks[: int(np.argmin(ready)) if not ready.all() else ks.size]
-        starts = ks * hop - run.first
-        x = np.lib.stride_tricks.sliding_window_view(run.samples, wf)[starts] * self._wf_window
+        # back to back (hop = block): the spectra's samples are one slice of the run, seen as rows
+        first = int(ks[0]) * hop - run.first
+        x = run.samples[first : first + ks.size * wf].reshape(ks.size, wf) * self._wf_window
         spectrum = scipy.fft.rfft(x, axis=1)
         # squared peak amplitudes from the complex64 parts: no square root to square again
         power = spectrum.real**2
