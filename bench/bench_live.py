@@ -192,9 +192,10 @@ class NodeProcess:
     def stop(self) -> dict:
         """SIGINT; the counts from its summary.json."""
         status = self.program.stop(signal.SIGINT, timeout=60)
+        output = self.program.output()
         self.program.close()
         if status != 0:
-            raise RuntimeError(f"gear_dynamics_node exited with {status}:\n{self.program.output()[-3000:]}")
+            raise RuntimeError(f"gear_dynamics_node exited with {status}:\n{output[-3000:]}")
         return json.loads((self.out / "summary.json").read_text())["counts"]
 
     def close(self) -> None:
