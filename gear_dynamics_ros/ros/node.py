@@ -71,6 +71,7 @@ EXIT_OK = 0
 EXIT_BAD_CONFIG = 2
 INPUTS_METADATA = "gear_dynamics_inputs"  # MCAP metadata record written at close: the input accounting
 LOSS_QUIET_S = 10.0  # a loss after this long without one is reported (WARN) again
+GIL_SWITCH_INTERVAL_S = 0.001  # sys.setswitchinterval in main(): see there
 VIBRATION_DIAGNOSTIC_TASK = "vibration"  # one status per channel: "<node name>: vibration <channel>"
 WATERFALL_EVERY = 10  # the waterfall goes to rerun with every this many order-cut publications (and at close)
 
@@ -738,6 +739,10 @@ def main(args: list[str] | None = None) -> int:
     node = None
     executor = None
     blas = prefer_single_thread()  # gear_dynamics_ros/model/blas.py: small matrices, 2-core rig PCs
+    # the executor's thread gets the GIL back from the recorders' threads within 1 ms, not
+    # CPython's 5 ms, when it wakes from the speed_batch_window_ms wait (docs/ros.md, "Taking
+    # every sample": the status p99 at 500 Hz)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     imported = process_age_s()
     try:
         node = GearDynamicsNode(start=False)

@@ -17,6 +17,9 @@ import numpy as np
 from ..model.kinematics import MEMBERS
 from ..viz.rerun_stream import RESONANCE_STATUS_TYPE, RerunStream, log
 
+#: the rerun worker's niceness above the node's: a background recorder on a busy rig PC
+RERUN_WORKER_NICENESS = 10
+
 
 class RerunRecorder:
     """Adapter with the (provisional) node recorder interface, feeding a RerunStream.
@@ -225,7 +228,10 @@ def create_recorder(node) -> RerunRecorder | None:
         # no footer index in a live recording: rerun keeps it in memory for the whole run
         # (measured: +5 MB/min at 1 kHz); the worker adds the footer at a clean close.
         # warn_problems=False: the node shows RerunStream.problem (WARN once, /diagnostics, summary.json)
-        stream = RerunStream(mode, path=path, url=url, rrd_footer=False, python=python, warn_problems=False)
+        # worker_niceness: the viewer's encoding yields to the node's thread and the middleware
+        stream = RerunStream(
+            mode, path=path, url=url, rrd_footer=False, python=python, warn_problems=False, worker_niceness=RERUN_WORKER_NICENESS
+        )
     except ValueError as exc:
         logger.error(f"rerun_mode {mode!r}: {exc}; not streaming to rerun")
         return None

@@ -304,6 +304,9 @@ class RerunStream:
     (fewer, larger chunks: a smaller file, a quick footer; lost only if the worker itself is
     killed). ``footer_timeout_s``: the most the footer may take at close (the worker goes on
     after ``close`` returns). ``python``: the worker's interpreter ("" = this one).
+    ``worker_niceness``: added to the worker's scheduling niceness (0: as this process; the node
+    uses 10, so that on a busy 2-core PC the viewer's encoding takes what the node's thread and
+    the middleware leave instead of delaying statuses: docs/ros.md, "Taking every sample").
     ``warn_problems=False``: the caller shows :attr:`problem` itself (the node: in its log, once
     at WARN, and in /diagnostics), so the stream logs it at INFO rather than warn twice.
     """
@@ -332,6 +335,7 @@ class RerunStream:
         save_chunk_s: float = 2.0,
         footer_timeout_s: float = 600.0,
         python: str | os.PathLike = "",
+        worker_niceness: int = 0,
         heartbeat_s: float = 0.5,
         stall_timeout_s: float = 10.0,
         start_timeout_s: float = 60.0,
@@ -363,6 +367,7 @@ class RerunStream:
         self.port = int(port)
         self.url = _stream_url(mode, url, bind, self.port)
         self.python = os.fspath(python) or sys.executable
+        self.worker_niceness = int(worker_niceness)
         self.queue_size = int(queue_size)
         self.batch_size = max(1, int(batch_size))
         self.reconnect_interval_s = float(reconnect_interval_s)
@@ -860,9 +865,16 @@ class RerunStream:
         if os.path.realpath(self.python) != os.path.realpath(sys.executable):
             for name in _INTERPRETER_VARIABLES:  # another interpreter: none of this one's settings
                 env.pop(name, None)
-        return subprocess.Popen(
+        proc = subprocess.Popen(
             [self.python, "-c", BOOTSTRAP, WORKER_DIR], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True
         )
+        if self.worker_niceness:  # (set from here: a preexec_fn is unsafe in a process with threads)
+            try:
+                niceness = os.getpriority(os.PRIO_PROCESS, 0) + self.worker_niceness
+                os.setpriority(os.PRIO_PROCESS, proc.pid, max(-20, min(19, niceness)))
+            except (AttributeError, OSError):  # not POSIX, or not allowed: it runs as this process does
+                pass
+        return proc
 
     def _kill(self, worker: _Worker, why: str) -> None:
         if worker.returncode is None and worker.proc.poll() is None:
