@@ -483,6 +483,19 @@ def test_save_mode_opens_no_listening_socket(tmp_path, setup, ramp):
     assert stream.close(10.0)
 
 
+def test_the_worker_runs_at_the_niceness_asked_for_above_this_process(tmp_path, setup, ramp):
+    """The node's rerun worker yields to the node (ros/rerun_recorder.RERUN_WORKER_NICENESS)."""
+    model, response, monitor = setup
+    stream = RerunStream("save", path=tmp_path / "n.rrd", worker_niceness=3)
+    stream.log_model(model, response, monitor)
+    for t, speeds, status in ramp[0][:20]:
+        stream.log_status(t, speeds, status)
+    assert stream.wait_idle(30.0) and stream.logged == 21
+    expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3)
+    assert os.getpriority(os.PRIO_PROCESS, stream.worker_pid) == expected
+    assert stream.close(10.0)
+
+
 def test_save_to_an_unwritable_place_is_a_quiet_no_op(tmp_path, setup, ramp, caplog):
     model, response, monitor = setup
     blocker = tmp_path / "a-file"
