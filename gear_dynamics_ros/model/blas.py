@@ -9,8 +9,10 @@ core; the eigen-solution alone goes from 2 ms to 30-100 ms right after a sweep.
 
 The library itself changes nothing: :func:`prefer_single_thread` is called by the
 programs' ``main()`` only. A user who sets OPENBLAS_NUM_THREADS, OMP_NUM_THREADS or
-MKL_NUM_THREADS keeps that setting. threadpoolctl (the scikit-learn project's library for
-this) changes the limit at run time; without it nothing changes.
+MKL_NUM_THREADS keeps that setting. A program that calls it before numpy is imported (the
+CLI) gets the limit through those variables, which the BLAS reads when it loads; after,
+threadpoolctl (the scikit-learn project's library for this) changes it at run time, and
+without threadpoolctl nothing changes.
 """
 
 from __future__ import annotations
