@@ -36,6 +36,9 @@ gear_dynamics:
     speed_batch_window_ms: 4.0       # [ms] a topic's messages are taken once the first has waited
                                      # this long, as one batch (less CPU per sample at 0.5-1 kHz,
                                      # at most this much more latency); 0 = each as it comes
+    executor: "auto"                 # "auto" | "events" | "single_threaded": rclpy's EventsExecutor
+                                     # (Jazzy, Kilted; a third of the per-message cost) or
+                                     # SingleThreadedExecutor; auto = events where rclpy has it
     speed_qos_reliability: "reliable"  # "reliable" | "best_effort" (best_effort also hears
                                        # sensor-data publishers)
 

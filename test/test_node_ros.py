@@ -19,6 +19,7 @@ import json
 import math
 import os
 import signal
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -650,14 +651,19 @@ def test_sample_checks_follow_the_gear_set(paper):
 # --------------------------------------------------------------------------------------
 
 
-def test_replay_of_the_recorded_run_equals_the_live_statuses(ros, launch, paper, tmp_path):
+@pytest.mark.parametrize("executor", ["single_threaded", "events"])
+def test_replay_of_the_recorded_run_equals_the_live_statuses(ros, launch, paper, tmp_path, executor):
     """The node records its run to MCAP; `gear-dynamics replay` of that file, with no
     arguments but the file, rebuilds the model from the recorded metadata and gives the
-    same statuses, sample for sample, as the node published."""
+    same statuses, sample for sample, as the node published. With either executor (the
+    EventsExecutor calls the subscriptions' callbacks its own way: ros/compat.py)."""
     from gear_dynamics_ros.replay import replay
+    from gear_dynamics_ros.ros.compat import events_executor_class
 
+    if executor == "events" and events_executor_class() is None:
+        pytest.skip("this rclpy has no rclpy.experimental.EventsExecutor (Humble)")
     out = tmp_path / "run"
-    node = launch(params={"mcap_enabled": True, "output_dir": str(out)})
+    node = launch(params={"mcap_enabled": True, "output_dir": str(out), "executor": executor})
     statuses = ros.collect(ResonanceStatus, topic("resonance_status"), QOS_STATUS)
     pub, publish = float_publisher(ros, "sun_speed")
     wait_for_listener(ros, pub, node)
@@ -701,6 +707,9 @@ def test_replay_of_the_recorded_run_equals_the_live_statuses(ros, launch, paper,
     assert all(f == pytest.approx(warm_f) for f in unseen), f"statuses the peer never got: {unseen}"
     reasons = dict(zip(*np.unique(result.reasons, return_counts=True), strict=True))
     assert reasons.get("nan") == 1 and reasons.get("zero") == 1
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["executor"] == executor
+    assert summary["counts"]["accepted"] == len(replayed) and summary["counts"]["lost_before_node"] == 0
 
 
 # --------------------------------------------------------------------------------------
@@ -915,3 +924,51 @@ def test_the_rest_of_a_queue_is_taken_once_the_first_message_is_a_window_old():
     assert coalescing_wait_s({"received_timestamp": now - 50_000_000}, now, 0.004) == 0.0
     assert coalescing_wait_s({}, now, 0.004) == coalescing_wait_s({"received_timestamp": 0}, now, 0.004) == 0.004
     assert coalescing_wait_s({"received_timestamp": now}, now, 0.0) == 0.0
+
+
+@pytest.mark.parametrize("kind", ["single_threaded", "events"])
+def test_batched_subscriptions_get_payloads_and_message_info_from_either_executor(ros, kind):
+    """compat.subscribe_batches under compat.create_executor: every message once, in order, as
+    (CDR bytes, MessageInfo dict) whichever way the executor calls back (the EventsExecutor
+    passes one (message, info) tuple where the Python executors pass two arguments)."""
+    import struct
+
+    import rclpy
+
+    from gear_dynamics_ros.ros import compat
+
+    if kind == "events" and compat.events_executor_class() is None:
+        pytest.skip("this rclpy has no rclpy.experimental.EventsExecutor (Humble)")
+    node = rclpy.create_node(f"batch_probe_{kind}", context=ros.context)
+    batches: list = []
+    name = topic(f"batch_probe_{kind}")
+    compat.subscribe_batches(node, Float64, name, batches.append, QOS_SPEED, limit=100, window_s=0.002)
+    executor, made, why = compat.create_executor(kind, context=ros.context)
+    assert (made, why) == (kind, "")
+    executor.add_node(node)
+    pub = ros.node.create_publisher(Float64, name, QOS_SPEED)
+    try:
+
+        def spin_until(predicate) -> bool:  # progress, not a time: gives up after 30 s without any
+            last, since = None, time.monotonic()
+            while not predicate():
+                executor.spin_once(timeout_sec=0.05)
+                count = (pub.get_subscription_count(), sum(len(b) for b in batches))
+                if count != last:
+                    last, since = count, time.monotonic()
+                elif time.monotonic() - since > 30.0:
+                    return False
+            return True
+
+        assert spin_until(lambda: pub.get_subscription_count() >= 1)
+        for k in range(40):
+            pub.publish(Float64(data=float(k)))
+        assert spin_until(lambda: sum(len(b) for b in batches) >= 40)
+        taken = [item for b in batches for item in b]
+        assert [struct.unpack_from("<d", p, 4)[0] for p, _ in taken] == [float(k) for k in range(40)]
+        assert all(isinstance(p, bytes) and isinstance(i, dict) for p, i in taken)
+        if compat.supports_message_info():
+            assert all(int(i.get("received_timestamp") or 0) > 0 for _, i in taken)
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        node.destroy_node()

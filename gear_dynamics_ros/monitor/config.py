@@ -20,6 +20,7 @@ UNITS = {"rpm": "rpm", "rad/s": "rad/s", "hz": "Hz"}
 DAMPING_MODELS = ("file", "modal", "proportional")
 RERUN_MODES = ("save", "spawn", "connect", "off")
 RELIABILITIES = ("reliable", "best_effort")
+EXECUTORS = ("auto", "events", "single_threaded")
 
 
 #: placeholder file-dependent defaults, for listing the parameters without reading a file
@@ -106,6 +107,15 @@ def parameter_specs(stagger_default: float, damping_defaults: dict) -> list[Para
             "most this much more latency); 0 takes each message as soon as it comes.",
             read_only=True,
             constraints="0 to 100",
+        ),
+        P(
+            "executor",
+            "auto",
+            'rclpy executor of the node: "events" (rclpy.experimental.EventsExecutor, Jazzy and Kilted: its '
+            "wake-up and dispatch in C++, a third of the per-message cost of the Python executors), "
+            '"single_threaded" (SingleThreadedExecutor, every distribution), "auto" = events where rclpy has it.',
+            read_only=True,
+            constraints="auto | events | single_threaded",
         ),
         P(
             "speed_consistency_tolerance",
@@ -275,6 +285,7 @@ class NodeConfig:
     speed_qos_reliability: str
     speed_queue_depth: int
     speed_batch_window_ms: float
+    executor: str
     speed_consistency_tolerance: float
     stale_timeout_s: float
     reversible_members: tuple
@@ -382,6 +393,7 @@ def validate_config(values: dict) -> NodeConfig:
         raise ValueError(f"speed_queue_depth: {v['speed_queue_depth']} is out of range (allowed: 1 to 100000)")
     v["speed_queue_depth"] = int(v["speed_queue_depth"])
     v["speed_batch_window_ms"] = _finite("speed_batch_window_ms", v["speed_batch_window_ms"], low=0.0, high=100.0, low_open=False)
+    v["executor"] = _choice("executor", v["executor"], EXECUTORS)
     v["speed_consistency_tolerance"] = _finite("speed_consistency_tolerance", v["speed_consistency_tolerance"], low=0.0, high=1.0)
     v["stale_timeout_s"] = _finite("stale_timeout_s", v["stale_timeout_s"], low=0.0, high=3600.0)
     reversible = []

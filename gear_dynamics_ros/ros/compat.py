@@ -26,6 +26,11 @@ few places where the distributions behave differently go through this module:
   ``received_timestamp`` on all three; ``publication_sequence_number`` and
   ``reception_sequence_number`` from Iron on; ``publisher_gid`` from Kilted on), or None
   when the queue is empty. :func:`message_info_arrays` reads those fields where present.
+- The executor (:func:`create_executor`): ``rclpy.experimental.EventsExecutor`` where rclpy
+  has it (the Jazzy and Kilted rclpy of this repository's wheels; not Humble), else ``SingleThreadedExecutor``.
+  The EventsExecutor calls a subscription callback of the MessageInfo kind with one argument,
+  the ``(message, info)`` tuple, where the Python executors pass two; the callbacks of
+  :func:`subscribe_batches` take either form.
 - Publishers without rclpy's default QoS-event handlers: ``PublisherEventCallbacks(
   use_default_callbacks=False)``, in ``rclpy.qos_event`` on Humble and ``rclpy.event_handler``
   from Iron on (:func:`create_quiet_publisher`).
@@ -39,6 +44,7 @@ and ``raw=True``), Subscription.handle (a context manager) and its take_message.
 
 from __future__ import annotations
 
+import inspect
 import signal
 import time
 from collections.abc import Callable
@@ -167,6 +173,34 @@ def subscribe(node, msg_type, topic: str, callback, qos, callback_group=None):
     return node.create_subscription(msg_type, topic, lambda msg: callback(msg, None), qos, callback_group=callback_group)
 
 
+def events_executor_class():
+    """rclpy's EventsExecutor where this rclpy has it (Jazzy, Kilted), else None (Humble)."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return None
+    return EventsExecutor
+
+
+def create_executor(kind: str, context=None) -> tuple[object, str, str]:
+    """(executor, the kind made, why it is not the one asked for or "") for ``kind`` in
+    auto | events | single_threaded (the node parameter ``executor``).
+
+    The EventsExecutor waits and dispatches in C++ (rclpy's Python executors rebuild their
+    wait set and walk every entity in Python at each wake-up): measured here for a bare relay
+    at 500 Hz, 8-11 % of a core against 23-28 % (docs/performance.md)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    if kind in ("auto", "events"):
+        events = events_executor_class()
+        if events is not None:
+            return events(context=context), "events", ""
+        if kind == "events":
+            why = "this rclpy has no rclpy.experimental.EventsExecutor"
+            return SingleThreadedExecutor(context=context), "single_threaded", why
+    return SingleThreadedExecutor(context=context), "single_threaded", ""
+
+
 def take_all(subscription, limit: int) -> list[tuple[bytes, dict]]:
     """Up to ``limit`` messages waiting on a raw subscription, oldest first, as (payload, info dict)."""
     out = []
@@ -192,6 +226,21 @@ def coalescing_wait_s(info: dict, now_ns: int, window_s: float) -> float:
     return max(0.0, window_s - waited_s)
 
 
+def _message_info_callback(callback: Callable[[object, dict], None]):
+    """``callback(message, info)`` as rclpy's executors call a MessageInfo subscription callback:
+    the Python executors with two arguments, the EventsExecutor with one ``(message, info)``
+    tuple. Its signature says two parameters, so that rclpy makes it a MessageInfo callback
+    (``Subscription.CallbackType.WithMessageInfo``: it tries one argument, then two)."""
+
+    def either(*args):
+        return callback(*args[0]) if len(args) == 1 else callback(*args)
+
+    either.__signature__ = inspect.Signature(
+        [inspect.Parameter(n, inspect.Parameter.POSITIONAL_OR_KEYWORD) for n in ("msg", "info")]
+    )
+    return either
+
+
 def subscribe_batches(node, msg_type, topic: str, on_batch, qos, limit: int, callback_group=None, window_s: float = 0.0):
     """A raw subscription whose callback gets every message waiting: ``on_batch([(payload, info), ...])``.
 
@@ -201,7 +250,7 @@ def subscribe_batches(node, msg_type, topic: str, on_batch, qos, limit: int, cal
     """
     holder = []
 
-    def first(msg, info):  # (two parameters: rclpy then passes the MessageInfo)
+    def first(msg, info) -> None:
         info = info if isinstance(info, dict) else {}
         batch = [(msg, info)]
         if holder:
@@ -212,7 +261,8 @@ def subscribe_batches(node, msg_type, topic: str, on_batch, qos, limit: int, cal
         on_batch(batch)
 
     if supports_message_info():
-        sub = node.create_subscription(msg_type, topic, first, qos, callback_group=callback_group, raw=True)
+        callback = _message_info_callback(first)
+        sub = node.create_subscription(msg_type, topic, callback, qos, callback_group=callback_group, raw=True)
     else:  # Humble: the callback gets the payload only (its reception time is then the node's clock)
         sub = node.create_subscription(
             msg_type, topic, lambda msg: first(msg, None), qos, callback_group=callback_group, raw=True

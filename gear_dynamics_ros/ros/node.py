@@ -25,7 +25,8 @@ SIGINT / SIGTERM end it with status 0 after ``summary.json``.
 
 State is guarded by a lock and the speed callbacks and timers are in a callback group of
 their own, so the node is also safe in a MultiThreadedExecutor (a rebuild in the parameter
-callback does not stop the monitoring); main() spins a SingleThreadedExecutor.
+callback does not stop the monitoring); main() spins one executor thread (the
+EventsExecutor where rclpy has it, else a SingleThreadedExecutor: parameter ``executor``).
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
@@ -145,6 +145,7 @@ class GearDynamicsNode(Node):
         self.analysis: Analysis | None = None
         self.epochs: list[dict] = []  # finished models: summaries
         self.model_builds = 0
+        self.executor_kind = ""  # the executor main() spins this node in (summary.json)
         self.internal_errors = 0
         self.last_accept_mono: float | None = None
         self._published_level: bytes | None = None
@@ -618,6 +619,7 @@ class GearDynamicsNode(Node):
             "started": self._wall_start.isoformat(timespec="seconds"),
             "ended": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
             "output_dir": str(self.output_dir),
+            "executor": self.executor_kind,
             "gearset": last.get("gearset"),
             "counts": {
                 "accepted": counts.accepted,
@@ -723,7 +725,7 @@ def log_startup(node: GearDynamicsNode, imported, built, recorders, ready) -> No
     node.get_logger().info(
         f"ready {ready:.2f} s after process start: interpreter and imports {imported:.2f} s, node, parameters and model "
         f"{built - imported:.2f} s ({detail}), recorders {recorders - built:.2f} s, "
-        f"publish and subscribe {ready - recorders:.2f} s"
+        f"publish and subscribe {ready - recorders:.2f} s; executor {node.executor_kind}"
     )
 
 
@@ -754,11 +756,14 @@ def main(args: list[str] | None = None) -> int:
         for recorder in load_recorders(node):
             node.add_recorder(recorder)
         recorders = process_age_s()
+        # single-threaded on purpose: rclpy's MultiThreadedExecutor busy-waits while a callback
+        # runs (measured here: 8 ms of CPU per 200 Hz speed sample instead of 1.6 ms); the
+        # EventsExecutor where rclpy has it (parameter executor, docs/ros.md "Taking every sample")
+        executor, node.executor_kind, why = ros_compat.create_executor(node.config.executor)
+        if why:
+            node.get_logger().warning(f"executor: {node.config.executor} asked for, {node.executor_kind} used: {why}")
         node.start()
         log_startup(node, imported, built, recorders, process_age_s())
-        # single-threaded on purpose: rclpy's MultiThreadedExecutor busy-waits while a callback
-        # runs (measured here: 8 ms of CPU per 200 Hz speed sample instead of 1.6 ms)
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
