@@ -33,7 +33,7 @@ gear_dynamics:
     speed_queue_depth: 5000          # messages that wait while the node is busy (5 s at 1 kHz);
                                      # the node takes all that wait in one go; beyond this they are
                                      # lost before the node, and counted (docs/ros.md)
-    speed_batch_window_ms: 4.0       # [ms] a topic's messages are taken once the first has waited
+    speed_batch_window_ms: 2.0       # [ms] a topic's messages are taken once the first has waited
                                      # this long, as one batch (less CPU per sample at 0.5-1 kHz,
                                      # at most this much more latency); 0 = each as it comes
     executor: "auto"                 # "auto" | "events" | "single_threaded": rclpy's EventsExecutor

@@ -101,7 +101,7 @@ def parameter_specs(stagger_default: float, damping_defaults: dict) -> list[Para
         ),
         P(
             "speed_batch_window_ms",
-            4.0,
+            2.0,
             "Coalescing window of the speed and vibration inputs [ms]: the node takes a topic's messages once the "
             "first has waited this long, all at once (fewer, larger batches: less CPU per sample at 0.5-1 kHz, at "
             "most this much more latency); 0 takes each message as soon as it comes.",
