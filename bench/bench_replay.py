@@ -233,6 +233,21 @@ def make_listening_bag(folder: Path, seconds: float) -> None:
     rig_bag(folder, simulator, topics, t, speed_rpm(t) / RPM_PER_RAD_S, parameters={"vibration_channels": entries})
 
 
+def host_speed_ms() -> float:
+    """CPU time of a fixed pure-Python loop [ms], min of 5: how fast this (shared, virtual) host
+    runs CPU-bound work now. The listening replay is CPU-bound, and on this machine the same code
+    took 2.3x more CPU at one time of day than at another (docs/performance.md, section 12):
+    figures taken at different host speeds do not compare."""
+    best = float("inf")
+    for _ in range(5):
+        c0 = time.process_time()
+        total = 0
+        for i in range(300_000):
+            total += i * i
+        best = min(best, time.process_time() - c0)
+    return 1e3 * best
+
+
 def run_listening(bag: Path, out: Path, rrd: bool, workers: int | None, serial: bool) -> dict:
     from gear_dynamics_ros.replay import replay, write_outputs
     from gear_dynamics_ros.replay_command import EarlyOutputs
@@ -311,7 +326,11 @@ def main() -> int:
             make_listening_bag(bag, args.listen)
             size = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
             print(f"generated {bag} ({size:.0f} MB) in {time.perf_counter() - t:.1f} s")
+        figures["host_speed_ms"] = host_speed_ms()
+        print(f"host speed: {figures['host_speed_ms']:.1f} ms of CPU for a fixed Python loop (lower = a faster host now)")
         figures["listening"] = run_listening(bag, work / f"replay-listen-{os.getpid()}", rrd, args.workers, args.serial)
+        figures["host_speed_ms_after"] = host_speed_ms()
+        print(f"host speed after: {figures['host_speed_ms_after']:.1f} ms")
         print_listening(figures["listening"], "serial" if args.serial else (args.workers or os.cpu_count()))
         args.cases = "" if args.cases == ap.get_default("cases") else args.cases
     for name in [c.strip() for c in args.cases.split(",") if c.strip()]:
