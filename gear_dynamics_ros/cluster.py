@@ -133,12 +133,15 @@ def map_ordered(client, fn: Callable, items: Iterable, common=None) -> list:
     items = list(items)
     if client is None:
         return [fn(x) for x in items] if common is None else [fn(x, common) for x in items]
+    return client.gather(_submit(client, fn, items, common))
+
+
+def _submit(client, fn: Callable, items: list, common=None) -> list:
+    """One task per item on the cluster, fn(x) or fn(x, common) with ``common`` sent once; the futures."""
     if common is None:
-        futures = client.map(_call, [fn] * len(items), items, pure=False)
-    else:
-        shared = client.scatter(common, broadcast=True, hash=False)
-        futures = client.map(_call_with, [fn] * len(items), items, [shared] * len(items), pure=False)
-    return client.gather(futures)
+        return client.map(_call, [fn] * len(items), items, pure=False)
+    shared = client.scatter(common, broadcast=True, hash=False)
+    return client.map(_call_with, [fn] * len(items), items, [shared] * len(items), pure=False)
 
 
 def map_as_completed(client, fn: Callable, items: dict) -> Iterator[tuple[object, object]]:
@@ -160,8 +163,7 @@ def submit_each(client, fn: Callable, items: Iterable) -> list:
     """One task fn(x) per item, submitted now; their futures, in item order (give them to
     :func:`map_unordered` as its items: each of its tasks then gets that result, on the worker
     that holds it where it can)."""
-    items = list(items)
-    return client.map(_call, [fn] * len(items), items, pure=False)
+    return _submit(client, fn, list(items))
 
 
 def map_unordered(client, fn: Callable, items: Iterable, common=None) -> Iterator[tuple[int, object]]:
@@ -175,11 +177,7 @@ def map_unordered(client, fn: Callable, items: Iterable, common=None) -> Iterato
     if client is None:
         return ((i, fn(x) if common is None else fn(x, common)) for i, x in enumerate(items))
     distributed = _import_distributed()
-    if common is None:
-        futures = client.map(_call, [fn] * len(items), items, pure=False)
-    else:
-        shared = client.scatter(common, broadcast=True, hash=False)
-        futures = client.map(_call_with, [fn] * len(items), items, [shared] * len(items), pure=False)
+    futures = _submit(client, fn, items, common)
     index = {future.key: i for i, future in enumerate(futures)}
 
     def completed():

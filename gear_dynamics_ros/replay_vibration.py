@@ -259,20 +259,6 @@ def analyse_channel(read: ChannelChunks, tacho: Tacho) -> ChannelResult:
     )
 
 
-def listen(
-    tasks: list[ChannelTask], tacho: Tacho, scheduler: str | None = None, workers: int | None = None, serial: bool = False
-):
-    """Every channel's ChannelResult, in the order of the tasks: on Dask, or in this process."""
-    if not tasks:
-        return []
-    listening = Listening(tasks, scheduler, workers, serial)
-    try:
-        listening.start(tacho)
-        return listening.results()
-    finally:
-        listening.close()
-
-
 class Listening:
     """The channels' tasks running beside the replay's own work (docs/performance.md §12).
 
@@ -423,14 +409,6 @@ def _csv(columns: dict[str, np.ndarray]) -> str:
         return ",".join(names) + "\n"
     body = (("%.9g," * (len(names) - 1) + "%.9g\n") * table.shape[0]) % tuple(table.ravel().tolist())
     return ",".join(names) + "\n" + body
-
-
-def write_vibration_outputs(results: list[ChannelResult], output) -> dict[str, str]:
-    """identification.json, order_cuts_<channel>.csv and .json, waterfall_<channel>.png."""
-    paths = write_identification(results, output)
-    for r in results:
-        paths.update(write_channel_outputs(r, output))
-    return paths
 
 
 def write_identification(results: list[ChannelResult], output) -> dict[str, str]:

@@ -18,7 +18,7 @@ few places where the distributions behave differently go through this module:
 - ``rclpy.try_shutdown()``: Humble and newer (used by :func:`shutdown`).
 - MultiThreadedExecutor callbacks still running at shutdown: :func:`drain`.
 - The reception time of a message: subscription callbacks with a MessageInfo argument
-  exist from Iron on (Jazzy, Kilted), not in Humble; :func:`subscribe` hides the difference.
+  exist from Iron on (Jazzy, Kilted), not in Humble; :func:`subscribe_batches` hides the difference.
 - Taking every queued message in one callback: :func:`subscribe_batches` and
   :func:`take_all` use ``Subscription.handle.take_message(msg_type, raw)``, which the
   executors themselves call on Humble, Jazzy and Kilted (``Executor._take_subscription``);
@@ -154,25 +154,6 @@ def supports_message_info() -> bool:
     return hasattr(Subscription, "CallbackType")
 
 
-def subscribe(node, msg_type, topic: str, callback, qos, callback_group=None):
-    """``create_subscription`` whose callback gets ``(msg, received_ns)``.
-
-    ``received_ns`` is the middleware's reception time (system clock, ns) where rclpy passes
-    the MessageInfo (Jazzy, Kilted), else None (Humble): the caller then uses its clock.
-    """
-    if supports_message_info():
-
-        def with_info(msg, info):
-            try:
-                received = int(info["received_timestamp"])
-            except (KeyError, TypeError, ValueError):
-                received = 0
-            callback(msg, received or None)
-
-        return node.create_subscription(msg_type, topic, with_info, qos, callback_group=callback_group)
-    return node.create_subscription(msg_type, topic, lambda msg: callback(msg, None), qos, callback_group=callback_group)
-
-
 def events_executor_class():
     """rclpy's EventsExecutor where this rclpy has it (Jazzy, Kilted), else None (Humble)."""
     try:
@@ -188,7 +169,7 @@ def create_executor(kind: str, context=None) -> tuple[object, str, str]:
 
     The EventsExecutor waits and dispatches in C++ (rclpy's Python executors rebuild their
     wait set and walk every entity in Python at each wake-up): measured here for a bare relay
-    at 500 Hz, 8-11 % of a core against 23-28 % (docs/performance.md)."""
+    at 500 Hz, 8-12 % of a core against 22-33 % (bench/live_threads.py, docs/performance.md)."""
     from rclpy.executors import SingleThreadedExecutor
 
     if kind in ("auto", "events"):
