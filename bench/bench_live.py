@@ -350,7 +350,9 @@ def receiver_main(argv: list[str]) -> int:
 
 
 def relay_main(argv: list[str]) -> int:
-    """The bare rclpy relay: subscribe Float64 ``in``, publish it on ``out``; nothing else."""
+    """The bare rclpy relay: subscribe Float64 ``in``, publish it on ``out``; nothing else.
+    A third argument ``events`` spins rclpy's EventsExecutor instead (bench/live_threads.py:
+    for comparison only; the floor of the targets is the default, SingleThreadedExecutor)."""
     rclpy = _init_rclpy()
     from std_msgs.msg import Float64
 
@@ -361,7 +363,12 @@ def relay_main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     from rclpy.executors import SingleThreadedExecutor
 
-    executor = SingleThreadedExecutor()
+    if argv[2:] == ["events"]:
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     while not stop:
         executor.spin_once(timeout_sec=0.1)
