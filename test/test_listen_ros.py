@@ -198,6 +198,9 @@ def test_bad_chunks_are_counted_by_reason_and_plain_arrays_are_taken(ros, launch
         params=listening_params(
             tmp_path,
             [f"ring_accel,{CHANNEL},m/s^2,0.0,{RATE}", "bearing_accel,bearing,g,90.0,10000.0,float32_array"],
+            # shorter than the 1 s diagnostics period: the burst below is followed by silence before the next status,
+            # which must still report the bad chunks as WARN (not only STALE)
+            stale_timeout_s=0.05,
         )
     )
     chunk_pub = ros.node.create_publisher(VibrationChunk, topic("ring_accel"), QOS_SPEED)
@@ -239,8 +242,8 @@ def test_bad_chunks_are_counted_by_reason_and_plain_arrays_are_taken(ros, launch
         assert ring[f"chunks_{reason}"] == str(expected), (reason, ring)
     assert bearing["samples_used"] == str(arrays_sent * n) and bearing["bad_chunks"] == "0", bearing
     assert bearing[f"input /{NS}/bearing_accel messages"] == str(arrays_sent)
-    # WARN while bad chunks come; the node is still running and publishing diagnostics
-    assert any(level == DiagnosticStatus.WARN for level, _, _ in channel_status(diag, CHANNEL))
+    # WARN while bad chunks come, though silence followed them; the node is still running and publishing diagnostics
+    assert any(level == DiagnosticStatus.WARN and "bad chunks" in text for level, text, _ in channel_status(diag, CHANNEL))
     before = len(diag)
     assert ros.spin_until_progress(lambda: len(diag) > before + 2, lambda: len(diag), idle_s=30.0, while_alive=node)
     assert node.stop(2, timeout=60.0) == 0, node.output()

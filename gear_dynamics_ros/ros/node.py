@@ -483,13 +483,18 @@ class GearDynamicsNode(Node):
         matched = sum(r["status"] == "matched" for r in rows)
         unexpected = sum(r["status"] == "unexpected" for r in rows)
         last = seen["last_chunk_mono"]
-        if last is None:
-            level, text = DiagnosticStatus.STALE, "no vibration chunk yet"
-        elif time.monotonic() - last > self.config.stale_timeout_s:
-            level, text = DiagnosticStatus.STALE, f"no vibration chunk for more than {self.config.stale_timeout_s:g} s"
-        elif new_bad:
+        stale = last is not None and time.monotonic() - last > self.config.stale_timeout_s
+        if new_bad:
+            # before staleness: this status is the only one that reports these chunks (the count is taken above),
+            # and a burst of bad chunks is often followed by silence longer than the stale timeout
             reasons = ", ".join(f"{k} {v}" for k, v in by_reason.items() if v)
             level, text = DiagnosticStatus.WARN, f"{new_bad} bad chunks since the last status (so far: {reasons})"
+            if stale:
+                text += f"; no vibration chunk since, for more than {self.config.stale_timeout_s:g} s"
+        elif last is None:
+            level, text = DiagnosticStatus.STALE, "no vibration chunk yet"
+        elif stale:
+            level, text = DiagnosticStatus.STALE, f"no vibration chunk for more than {self.config.stale_timeout_s:g} s"
         elif unexpected:
             level, text = DiagnosticStatus.WARN, f"{unexpected} unexpected resonances (a planet-position or assembly hint)"
         else:
