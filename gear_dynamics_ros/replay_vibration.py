@@ -196,9 +196,9 @@ def read_channel(task: ChannelTask) -> ChannelChunks:
 
 def analyse_channel(read: ChannelChunks, tacho: Tacho) -> ChannelResult:
     """Listen to one channel's chunks as the node would, in pieces of PROCESS_EVERY_S of signal:
-    the speed samples up to the piece's last sample, then its chunks one by one (the checks are
-    per chunk), process(); flush at the end. The blocks sit at fixed angles, whatever the pieces
-    (docs/listening.md)."""
+    the speed samples up to the piece's last sample, then its chunks (checked per chunk as the
+    node checks them: VibrationListener.add_chunks), process(); flush at the end. The blocks sit at
+    fixed angles, whatever the pieces (docs/listening.md)."""
     # Long on purpose: one channel's analysis in order: feed, identify, report.
     from .model.blas import prefer_single_thread
 
@@ -222,8 +222,8 @@ def analyse_channel(read: ChannelChunks, tacho: Tacho) -> ChannelResult:
     for a in range(0, n, every):  # pieces of PROCESS_EVERY_S: the speed up to the piece's last sample, its chunks
         b = min(n, a + every)
         listener.add_speed(t[upto[a - 1] if a else 0 : upto[b - 1]], w[upto[a - 1] if a else 0 : upto[b - 1]])
-        for i in range(a, b):  # chunks (the node's unit of input and of the checks), not samples
-            listener.add_chunk(cfg.name, float(start_s[i]), float(rate[i]), units[i], samples[offsets[i] : offsets[i + 1]])
+        # the chunks as the node takes them one by one (the same checks and counts), clean stretches as arrays
+        listener.add_chunks(cfg.name, start_s[a:b], rate[a:b], units[a:b], samples, offsets[a : b + 1])
         listener.process()
     listener.add_speed(t[upto[-1] if n else 0 :], w[upto[-1] if n else 0 :])
     listener.flush()

@@ -149,3 +149,68 @@ def test_any_sequence_of_chunks_is_accounted_for_and_never_raises(sequence):
     dropped = sum(s.dropped_samples[r] for r in DROPPED_REASONS) + s.dropped_samples["overlapping"]
     assert s.samples + dropped == total
     assert s.chunks == len(sequence)
+
+
+def _runs_by_number(pieces) -> dict:
+    """The samples of each run, joined from its pieces (checking that the pieces follow on each other)."""
+    out: dict = {}
+    for run in pieces:
+        start, held = out.setdefault(run.number, (run.start_s, []))
+        assert run.start_s == start and run.first == sum(p.size for p in held)
+        held.append(run.samples)
+    return {k: (start, np.concatenate(held)) for k, (start, held) in out.items()}
+
+
+#: chunks that mostly continue the previous one (the replay's clean stretches), with every kind of fault among them
+following_chunks = st.tuples(
+    st.sampled_from(["next"] * 6 + ["gap", "overlap", "late"]),  # where the chunk starts against the previous one's end
+    st.floats(-0.0015, 0.0015),  # stamp jitter [s] (the tolerance is 2 ms)
+    st.sampled_from([RATE] * 6 + [RATE * (1 + 1e-7), 10000.0, math.nan]),
+    st.sampled_from(["m/s^2"] * 6 + ["g", "N", "?"]),
+    st.sampled_from([N] * 4 + [0, 1, 37, 1500]),
+    st.sampled_from(["ok"] * 5 + ["nan", "huge", "above"]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(following_chunks, max_size=40), st.sampled_from(["float64", "float32", "int16"]), st.sampled_from([0.0, 100.0]))
+def test_add_chunks_takes_a_sequence_exactly_as_add_one_by_one(sequence, dtype, full_scale):
+    """The replay's bulk intake (clean stretches checked as arrays) against the node's chunk-by-chunk
+    add: the same counts by reason, the same runs with the same samples, bit for bit."""
+    config = ChannelConfig("acc", "m/s^2", RATE, full_scale=full_scale)
+    one_by_one, bulk = ChannelStream(config), ChannelStream(config)
+    starts, rates, units, parts, end = [], [], [], [], 0.0
+    for where, jitter, rate, unit, n, kind in sequence:
+        # amplitudes below, just above and far above the full scale (100)
+        x = np.sin(np.arange(n) * 0.3 + 0.1) * {"ok": 50.0, "nan": 50.0, "huge": 1e6, "above": 150.0}[kind]
+        if kind == "nan" and n and dtype != "int16":
+            x[n // 2] = np.nan
+        start = end + jitter + {"next": 0.0, "gap": 0.01, "overlap": -0.005, "late": -1.0}[where]
+        end = start + n / RATE
+        starts.append(start)
+        rates.append(rate)
+        units.append(unit)
+        parts.append(x.astype(dtype) if dtype != "int16" else np.clip(x, -3e4, 3e4).astype(dtype))
+    verdicts = [one_by_one.add(s, r, u, x) for s, r, u, x in zip(starts, rates, units, parts, strict=True)]
+    expected = [v.run for v in verdicts if v.run]
+    samples = np.concatenate(parts) if parts else np.zeros(0, dtype)
+    offsets = np.concatenate([[0], np.cumsum([p.size for p in parts], dtype=np.int64)])
+    got = bulk.add_chunks(np.array(starts), np.array(rates), np.array(units, dtype=object), samples, offsets)
+    assert bulk.diagnostics() == one_by_one.diagnostics()
+    a, b = _runs_by_number(expected), _runs_by_number(got)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k][0] == b[k][0] and a[k][1].dtype == b[k][1].dtype and np.array_equal(a[k][1], b[k][1], equal_nan=True)
+
+
+def test_add_chunks_joins_a_clean_stream_into_one_piece_and_stops_at_a_bad_chunk():
+    s = stream()
+    parts = [chunk(k)[3] for k in range(6)]
+    parts[3] = parts[3].copy()
+    parts[3][7] = np.nan
+    offsets = np.concatenate([[0], np.cumsum([p.size for p in parts])])
+    starts = np.arange(6) * N / RATE
+    pieces = s.add_chunks(starts, np.full(6, RATE), np.array(["m/s^2"] * 6, dtype=object), np.concatenate(parts), offsets)
+    # chunk 0 starts the run (add), 1-2 continue it as one piece, 3 is dropped (nan), 4 starts a new run, 5 continues it
+    assert [(p.number, p.first, p.samples.size) for p in pieces] == [(0, 0, N), (0, N, 2 * N), (1, 0, N), (1, N, N)]
+    assert s.counts["nan"] == 1 and s.chunks == 6 and s.samples == 5 * N

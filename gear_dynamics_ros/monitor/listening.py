@@ -108,6 +108,16 @@ class VibrationListener:
             ch.tracker.add_run(verdict.run)
         return verdict
 
+    def add_chunks(self, channel: str, start_s, sample_rate_hz, units, samples: np.ndarray, offsets) -> None:
+        """Chunks of one channel, samples[offsets[i] : offsets[i + 1]], as add_chunk one by one would
+        take them (the same counts and samples; ChannelStream.add_chunks), for a replay."""
+        ch = self.channels.get(channel)
+        if ch is None:
+            self.unknown_channel_chunks += len(start_s)
+            return
+        for run in ch.stream.add_chunks(start_s, sample_rate_hz, units, samples, offsets):
+            ch.tracker.add_run(run)
+
     def feed(self, chunks, times_s, speed_rad_s, process_every: int = 1) -> None:
         """Chunks in time order (objects with channel, start_s, sample_rate_hz, unit, samples),
         each after the speed samples up to its last sample, as a live node receives them;

@@ -184,6 +184,77 @@ class ChannelStream:
             return self._new_run(self._next_s, x, reason)
         return self._append(x, reason)
 
+    def add_chunks(self, start_s: np.ndarray, sample_rate_hz: np.ndarray, units, samples: np.ndarray, offsets) -> list[Run]:
+        """Chunks i = 0 .. k-1, samples[offsets[i] : offsets[i + 1]], exactly as :meth:`add` one by
+        one would take them (the same counts, runs and samples), for a replay: each stretch of
+        clean continuations of the current run is checked as arrays and added as one Run; the
+        other chunks go through :meth:`add`. Returns the Run pieces added, in order."""
+        start_s = np.asarray(start_s, dtype=float)
+        rate = np.asarray(sample_rate_hz, dtype=float)
+        units = np.asarray(units, dtype=object)
+        offsets = np.asarray(offsets, dtype=np.int64)
+        pieces: list[Run] = []
+        i, k = 0, start_s.size
+        while i < k:
+            j = i + (self._clean_continuations(start_s[i:], rate[i:], units[i:], samples, offsets[i:]) if self._in_run else 0)
+            if j > i:
+                pieces.append(self._append_chunks(samples[offsets[i] : offsets[j]], str(units[i]), j - i))
+                i = j
+            if i < k:
+                verdict = self.add(start_s[i], rate[i], units[i], samples[offsets[i] : offsets[i + 1]])
+                if verdict.run is not None:
+                    pieces.append(verdict.run)
+                i += 1
+        return pieces
+
+    def _clean_continuations(self, start_s, rate, units, samples: np.ndarray, offsets) -> int:
+        """How many of the chunks from the first on :meth:`add` would take as clean continuations
+        of the current run: the same tests, as arrays (a unit other than the first chunk's ends the stretch)."""
+        cfg = self.config
+        try:
+            quantity, scale = unit_scale(str(units[0]))
+        except ValueError:
+            return 0
+        if quantity != cfg.quantity or samples.dtype.kind not in "fiu":
+            return 0
+        counts = np.diff(offsets)
+        before = self._run_length + np.concatenate([[0], np.cumsum(counts[:-1])])
+        # where each chunk's first sample is due, as add() computes it: run start + length so far / rate
+        offset = start_s - (self._run_start + before / cfg.sample_rate_hz)
+        ok = (
+            (counts > 0)
+            & (units == units[0])
+            & np.isfinite(start_s)
+            & np.isfinite(rate)
+            & (np.abs(rate - cfg.sample_rate_hz) <= cfg.rate_tolerance * cfg.sample_rate_hz)
+            & (offset <= cfg.stamp_tolerance_s)
+            & (offset >= -cfg.stamp_tolerance_s)
+        )
+        n = int(np.argmin(ok)) if not ok.all() else ok.size
+        if n == 0:
+            return 0
+        # the stretch's samples, and each chunk's first sample in them (no chunk of these is empty)
+        x, first = samples[offsets[0] : offsets[n]], offsets[:n] - offsets[0]
+        if x.dtype.kind == "f":  # add()'s test: a NaN or infinite sample makes the sum in double non-finite
+            finite = np.isfinite(np.add.reduceat(x, first, dtype=np.float64))
+            n = int(np.argmin(finite)) if not finite.all() else n
+        if n and cfg.full_scale > 0:
+            x, first = x[: offsets[n] - offsets[0]], first[:n]
+            x = x * scale if x.dtype.kind == "f" else x.astype(np.float64) * scale
+            limit = cfg.full_scale * unit_scale(cfg.unit)[1]
+            peak = np.maximum(-np.minimum.reduceat(x, first), np.maximum.reduceat(x, first))
+            clean = peak < limit
+            n = int(np.argmin(clean)) if not clean.all() else n
+        return n
+
+    def _append_chunks(self, x: np.ndarray, unit: str, chunks: int) -> Run:
+        """Clean continuations of the current run (see _clean_continuations), as add() would append them."""
+        self.chunks += chunks
+        scale = unit_scale(unit)[1]
+        if scale != 1.0 or x.dtype.kind != "f":
+            x = x * scale if x.dtype.kind == "f" else x.astype(np.float64) * scale
+        return self._append(x, "").run
+
     def _content_reason(self, start_s, sample_rate_hz, unit, x: np.ndarray) -> str:
         cfg = self.config
         if x.size == 0:
