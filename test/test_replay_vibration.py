@@ -15,6 +15,7 @@ from test_listening import RATE, RUN_UP, SEED, SENSOR, models, run_up_noise, tru
 
 from gear_dynamics_ros.cli import main
 from gear_dynamics_ros.model.sensor import SensorPlacement
+from gear_dynamics_ros.monitor.listening import VibrationListener
 from gear_dynamics_ros.replay import replay
 from gear_dynamics_ros.replay_vibration import identification_rows
 from gear_dynamics_ros.sim.rig import RigSimulator, SimulatedChannel, ramp
@@ -64,17 +65,32 @@ def test_the_replay_of_a_run_up_bag_identifies_the_reachable_resonances(models, 
     assert (out / "waterfall_ring_90.png").is_file()
 
 
-def test_dask_gives_the_serial_results_exactly(run_up_bag):
-    serial = replay(run_up_bag, serial=True).vibration
-    dask = replay(run_up_bag, workers=2).vibration
-    assert [r.channel for r in dask] == [r.channel for r in serial] == ["ring_radial", "ring_90"]
-    for a, b in zip(serial, dask, strict=True):
+def assert_same_channels(first: list, second: list) -> None:
+    """Two replays' channel results equal, bit for bit: identification, summary, cut curves, waterfall."""
+    assert [r.channel for r in second] == [r.channel for r in first] == ["ring_radial", "ring_90"]
+    for a, b in zip(first, second, strict=True):
         assert identification_rows(a) and identification_rows(a) == identification_rows(b)
         assert json.dumps(a.summary, sort_keys=True) == json.dumps(b.summary, sort_keys=True)
         for name in ("mesh_frequency_hz", "amplitude", "floor", "cut"):
             assert np.array_equal(getattr(a.curves, name), getattr(b.curves, name), equal_nan=True), name
         for x, y in zip(a.waterfall, b.waterfall, strict=True):
             assert np.array_equal(x, y)
+
+
+def test_dask_gives_the_serial_results_exactly(run_up_bag):
+    assert_same_channels(replay(run_up_bag, serial=True).vibration, replay(run_up_bag, workers=2).vibration)
+
+
+def test_the_replay_takes_the_chunks_in_bulk_exactly_as_the_node_one_by_one(run_up_bag, monkeypatch):
+    """VibrationListener.add_chunks (clean stretches checked as arrays) against add_chunk for each chunk."""
+    bulk = replay(run_up_bag, serial=True).vibration
+
+    def one_by_one(self, channel, start_s, rate, units, samples, offsets):
+        for i in range(len(start_s)):
+            self.add_chunk(channel, float(start_s[i]), float(rate[i]), units[i], samples[offsets[i] : offsets[i + 1]])
+
+    monkeypatch.setattr(VibrationListener, "add_chunks", one_by_one)
+    assert_same_channels(bulk, replay(run_up_bag, serial=True).vibration)
 
 
 def test_bad_chunks_are_counted_by_reason_and_the_rest_analysed(models, tmp_path):  # noqa: F811
