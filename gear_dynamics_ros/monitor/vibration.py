@@ -116,6 +116,13 @@ class ChannelConfig:
         return QUANTITIES[self.quantity]
 
 
+def _in_si(x: np.ndarray, scale: float) -> np.ndarray:
+    """Samples in SI: floating point kept as it is (float32 stays float32), integers as double."""
+    if scale == 1.0 and x.dtype.kind == "f":
+        return x
+    return x * scale if x.dtype.kind == "f" else x.astype(np.float64) * scale
+
+
 @dataclass
 class Run:
     """Samples of one channel without a gap: sample i is at start_s + (first + i) / rate."""
@@ -158,12 +165,9 @@ class ChannelStream:
         reason = self._content_reason(start_s, sample_rate_hz, unit, x)
         if not reason:
             x = x.reshape(-1)
-            scale = unit_scale(str(unit))[1]
-            if scale != 1.0 or x.dtype.kind != "f":
-                x = x * scale if x.dtype.kind == "f" else x.astype(np.float64) * scale
+            x = _in_si(x, unit_scale(str(unit))[1])
             if cfg.full_scale > 0:
-                limit = cfg.full_scale * unit_scale(cfg.unit)[1]
-                if max(-float(x.min()), float(x.max())) >= limit:
+                if max(-float(x.min()), float(x.max())) >= self._full_scale_si():
                     reason = "clipped"
         if reason:
             return self._drop(reason, n, start_s)
@@ -240,20 +244,19 @@ class ChannelStream:
             n = int(np.argmin(finite)) if not finite.all() else n
         if n and cfg.full_scale > 0:
             x, first = x[: offsets[n] - offsets[0]], first[:n]
-            x = x * scale if x.dtype.kind == "f" else x.astype(np.float64) * scale
-            limit = cfg.full_scale * unit_scale(cfg.unit)[1]
+            x = _in_si(x, scale)
             peak = np.maximum(-np.minimum.reduceat(x, first), np.maximum.reduceat(x, first))
-            clean = peak < limit
+            clean = peak < self._full_scale_si()
             n = int(np.argmin(clean)) if not clean.all() else n
         return n
 
     def _append_chunks(self, x: np.ndarray, unit: str, chunks: int) -> Run:
         """Clean continuations of the current run (see _clean_continuations), as add() would append them."""
         self.chunks += chunks
-        scale = unit_scale(unit)[1]
-        if scale != 1.0 or x.dtype.kind != "f":
-            x = x * scale if x.dtype.kind == "f" else x.astype(np.float64) * scale
-        return self._append(x, "").run
+        return self._append(_in_si(x, unit_scale(unit)[1]), "").run
+
+    def _full_scale_si(self) -> float:
+        return self.config.full_scale * unit_scale(self.config.unit)[1]
 
     def _content_reason(self, start_s, sample_rate_hz, unit, x: np.ndarray) -> str:
         cfg = self.config
