@@ -201,12 +201,19 @@ def assert_all_taken_are_recorded(counts: dict, per_topic: dict) -> None:
 
 
 def rss_slope_mb_per_min(rss: list[tuple[float, int]], warm_up_s: float) -> tuple[float, float, float]:
-    """Least-squares slope of VmRSS after the warm-up [MB/min], and the RSS at the start and end of that window [MB]."""
+    """Theil-Sen slope of VmRSS after the warm-up [MB/min], and the RSS at the start and end of that window [MB].
+
+    Theil-Sen (the median of the pairwise slopes), not least squares: a leak grows the RSS all
+    along and gives its rate either way, but one step of a few MB (a queue or allocator arena
+    grown once while a loaded node caught up, then flat) gave least squares 15.9 MB/min over the
+    15 s window in a CI run with every core busy, and a leak-free node failed the bound."""
+    from scipy.stats import theilslopes
+
     t = np.array([s for s, _ in rss]) - rss[0][0]
     mb = np.array([kb for _, kb in rss]) / 1024.0
     keep = t >= warm_up_s
     assert keep.sum() >= 10, f"only {int(keep.sum())} RSS samples after the warm-up"
-    slope = float(np.polyfit(t[keep], mb[keep], 1)[0]) * 60.0
+    slope = float(theilslopes(mb[keep], t[keep])[0]) * 60.0
     return slope, float(mb[keep][0]), float(mb[keep][-1])
 
 
