@@ -691,6 +691,11 @@ def test_replay_of_the_recorded_run_equals_the_live_statuses(ros, launch, paper,
     k = np.clip(np.searchsorted(times, live_t), 0, times.size - 1)
     k = np.where(np.abs(times[np.maximum(k - 1, 0)] - live_t) < np.abs(times[k] - live_t), np.maximum(k - 1, 0), k)
     assert np.all(np.abs(times[k] - live_t) < 1e-6), "a live status whose sample is not in the recording"
+    # samples received together (a loaded machine) share their time: such live statuses, in their
+    # order, take the recorded ones of that time in order, not all the first of them
+    for i in range(1, k.size):
+        if k[i] <= k[i - 1] and k[i - 1] + 1 < times.size and abs(times[k[i - 1] + 1] - live_t[i]) < 1e-6:
+            k[i] = k[i - 1] + 1
     assert np.unique(k).size == k.size
     for live, i in zip(statuses, k.tolist(), strict=True):
         rep = replayed[i]
